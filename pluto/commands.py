@@ -1,0 +1,129 @@
+"""Subcommands of ``pluto``: each parses, calls one library function, prints.
+
+``pluto data synth|md|check|info`` work on recordings; ``pluto demo`` runs the
+product on the embedded defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+
+def add_all(sub: Any) -> None:
+    """Register every subcommand on an ``argparse`` subparsers object."""
+    data = sub.add_parser("data", help="recordings: generate, convert, check, summarise")
+    dsub = data.add_subparsers(dest="data_command", required=True)
+
+    p = dsub.add_parser("synth", help="generate a synthetic dataset root (raw/, md/, truth/)")
+    p.add_argument("--out", type=Path, required=True, help="dataset root to create")
+    p.add_argument(
+        "--subjects", type=int, default=4, help="subjects; the last one is the test split"
+    )
+    p.add_argument("--minutes", type=float, default=30.0, help="total minutes over all subjects")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=cmd_synth)
+
+    p = dsub.add_parser("md", help="make the motion-detector flavour from raw recordings")
+    p.add_argument("raw", type=Path, help="raw dataset root, flavour root or subject folder")
+    p.add_argument("--out", type=Path, required=True, help="dataset root to write md/ into")
+    p.add_argument("--threshold", type=float, default=0.2, help="head speed threshold, m/s")
+    p.add_argument("--smoothing", type=float, default=0.1, help="speed smoothing window, s")
+    p.add_argument("--highpass", type=float, default=None, help="high-pass cut-off, Hz (0.2)")
+    p.add_argument("--force", action="store_true", help="replace an existing md/ folder")
+    p.set_defaults(func=cmd_md)
+
+    p = dsub.add_parser("check", help="validate every file; report all problems")
+    p.add_argument("path", type=Path)
+    p.set_defaults(func=cmd_check)
+
+    p = dsub.add_parser("info", help="per-subject summary: rates, latency, labels, temperature")
+    p.add_argument("path", type=Path)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("demo", help="run the product on the embedded defaults (no hardware)")
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="where everything goes")
+    p.add_argument("--quick", action="store_true", help="a tiny set (2 subjects, 1 minute)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_demo)
+
+
+def _progress() -> bool:
+    return sys.stderr.isatty()
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from pluto.recordings import info
+    from pluto.recordings.synth.generate import write_dataset
+    from pluto.recordings.synth.profile import SynthSettings
+
+    settings = SynthSettings(subjects=args.subjects, minutes=args.minutes, seed=args.seed)
+    start = time.perf_counter()
+    out = write_dataset(args.out, settings, overwrite=args.force, progress=_progress())
+    print(
+        f"wrote {out}/ (raw/, md/, truth/): {settings.subjects} synthetic subjects, "
+        f"{settings.minutes:g} min, seed {settings.seed}, in {time.perf_counter() - start:.1f} s"
+    )
+    print(info.format_table(info.dataset_info(out)))
+    return 0
+
+
+def cmd_md(args: argparse.Namespace) -> int:
+    from pluto.recordings import labels, md
+    from pluto.runtime.preprocessing import DEFAULT_PREPROCESS_SETTINGS
+
+    settings = labels.LabelSettings(args.threshold, args.smoothing)
+    cutoff = args.highpass or DEFAULT_PREPROCESS_SETTINGS.highpass_cutoff_hz
+    out, problems = md.convert(
+        args.raw,
+        args.out,
+        overwrite=args.force,
+        label_settings=settings,
+        highpass_cutoff_hz=cutoff,
+        progress=_progress(),
+    )
+    for p in problems:
+        print(p, file=sys.stderr)
+    print(
+        f"wrote {out}/ (labels: ‖v‖ < {settings.speed_threshold_m_s} m/s is stillness, "
+        f"{settings.smoothing_window_s} s smoothing; high-pass {cutoff} Hz)"
+    )
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from pluto.recordings import dataset
+
+    problems = dataset.check(args.path)
+    for p in problems:
+        print(p)
+    errors = sum(p.severity == "error" for p in problems)
+    warnings = len(problems) - errors
+    print(f"{args.path}: {errors} errors, {warnings} warnings")
+    return 1 if errors else 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from pluto.recordings import info
+
+    infos = info.dataset_info(args.path)
+    if args.json:
+        print(json.dumps([asdict(i) for i in infos], indent=1))
+    else:
+        print(info.format_table(infos))
+        print(info.LEGEND)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pluto import demo
+
+    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress())
+    return 0

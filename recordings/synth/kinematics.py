@@ -1,0 +1,99 @@
+"""Head kinematics → the IMU's true motion, specific force and angular rate.
+
+The neck pivot rides on the body (feet position, stature, head bob, sway,
+lean, a few mm of postural sway); the head rotates about it (body yaw + gaze
++ lean tilt, intrinsic Z-Y-X); the IMU sits at ``imu_offset_head_m`` from
+the pivot (8–12 cm forward and up), so turning the head moves the IMU — a
+2 rad/s head turn moves it at ~0.2 m/s, right at the label threshold. The
+sensor frame is mounted with its y axis pointing down (a still headset
+reads ``ay ≈ −9.8``, as in the authors' files), with a per-unit mounting
+error of ~1.5°.
+
+World frame: z up, origin at the room centre on the floor. The motion-capture
+rigid body is defined on the IMU (same origin and axes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.recordings.synth.behaviour import GRID_HZ, BodyPlan, _lowpass_noise
+from pluto.recordings.synth.profile import SubjectProfile
+from pluto.runtime import rotation
+from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
+
+F64 = NDArray[np.float64]
+TORSO_M = 0.55  # hip to neck pivot: leaning tilts the head by lean / TORSO_M rad
+
+
+@dataclass(frozen=True)
+class ImuMotion:
+    """True IMU motion on the uniform grid (``GRID_HZ``)."""
+
+    t_s: F64  # [N]
+    q_world_imu: F64  # [N, 4]
+    position_m: F64  # [N, 3] IMU position, world
+    velocity_m_s: F64  # [N, 3]
+    specific_force_imu_m_s2: F64  # [N, 3] what a perfect accelerometer reads
+    gyro_imu_rad_s: F64  # [N, 3] what a perfect gyroscope reads
+
+
+def mount_quaternion(prof: SubjectProfile) -> F64:
+    """``q_head_imu``: IMU y axis down, z axis left (Rx(−90°)), times the mounting error."""
+    nominal = rotation.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.array(-np.pi / 2))
+    err = rotation.from_rotvec(np.array(prof.mount_error_rad))
+    return rotation.normalize(rotation.multiply(nominal, err))
+
+
+def imu_motion(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> ImuMotion:
+    """Integrate the plan and differentiate the IMU's path (vectorised over the grid)."""
+    dt = 1.0 / GRID_HZ
+    n = plan.n
+    t = np.arange(n) * dt
+    body_xy = plan.start_xy_m + np.cumsum(plan.vel_xy_m_s, axis=0) * dt
+    body_yaw = plan.start_yaw_rad + np.cumsum(plan.yaw_rate_rad_s) * dt
+    c, s = np.cos(body_yaw), np.sin(body_yaw)
+    lat = plan.lean_lat_m + plan.sway_m
+    postural = _lowpass_noise(rng, n, 0.3, 3) * np.array([0.004, 0.004, 0.002])
+    neck_h = prof.height_m - 0.12
+    drop = (plan.lean_fwd_m**2 + plan.lean_lat_m**2) / (2 * TORSO_M)
+    neck = (
+        np.column_stack(
+            [
+                body_xy[:, 0] + c * plan.lean_fwd_m - s * lat,
+                body_xy[:, 1] + s * plan.lean_fwd_m + c * lat,
+                neck_h + plan.bob_m - drop,
+            ]
+        )
+        + postural
+    )
+
+    yaw = body_yaw + plan.head_yaw_rad
+    pitch = plan.head_pitch_rad + plan.lean_fwd_m / TORSO_M
+    roll = plan.head_roll_rad - plan.lean_lat_m / TORSO_M
+    q_world_head = rotation.from_euler_zyx(yaw, pitch, roll)
+    pos = neck + rotation.rotate(q_world_head, np.array(prof.imu_offset_head_m))
+
+    # body rates of the Z-Y-X Euler sequence
+    dy, dp, dr = (np.gradient(a, dt) for a in (yaw, pitch, roll))
+    sp, cp = np.sin(pitch), np.cos(pitch)
+    sr, cr = np.sin(roll), np.cos(roll)
+    omega_head = np.column_stack(
+        [
+            dr - dy * sp,
+            dp * cr + dy * cp * sr,
+            -dp * sr + dy * cp * cr,
+        ]
+    )
+    q_head_imu = mount_quaternion(prof)
+    q_world_imu = rotation.normalize(rotation.multiply(q_world_head, q_head_imu))
+    omega_imu = rotation.rotate_inverse(q_head_imu, omega_head)
+
+    vel = np.gradient(pos, dt, axis=0)
+    acc = np.gradient(vel, dt, axis=0)
+    acc[:, 2] += STANDARD_GRAVITY_M_S2
+    force = rotation.rotate_inverse(q_world_imu, acc)
+    return ImuMotion(t, q_world_imu, pos, vel, force, omega_imu)

@@ -1,0 +1,162 @@
+"""The detector's and filter's input signal, defined once for device and dataset.
+
+World-frame linear acceleration: rotate the accelerometer's specific force into
+the world frame with an orientation estimate, subtract gravity (``g · up``),
+then high-pass filter each world axis with a 2nd-order Butterworth biquad
+(bilinear transform, cut-off prewarped; Direct Form II transposed). The filter
+state starts at the steady state of the first sample, so the output starts at
+zero instead of carrying a start-up transient.
+
+The motion-detector ("md") flavour of the dataset is made with exactly this
+definition (:func:`preprocess_batch`), and the device runs it per sample
+(:class:`Preprocessor`); both give the same numbers (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.runtime import rotation
+from pluto.runtime.errors import ConfigError
+
+F64 = NDArray[np.float64]
+
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+
+@dataclass(frozen=True)
+class PreprocessSettings:
+    """Preprocessing settings, validated at construction.
+
+    ``sample_rate_hz`` is the nominal IMU rate the biquad is designed for;
+    ``highpass_cutoff_hz`` its -3 dB corner; ``up_world`` the world frame's
+    unit up axis (the synthetic set and the orientation filter use z-up).
+    """
+
+    sample_rate_hz: float = 500.0
+    highpass_cutoff_hz: float = 0.2
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
+    up_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.sample_rate_hz <= 10_000.0:
+            raise ConfigError(f"sample_rate_hz={self.sample_rate_hz}: expected 1..10000 Hz")
+        if not 0.0 < self.highpass_cutoff_hz < 0.25 * self.sample_rate_hz:
+            raise ConfigError(
+                f"highpass_cutoff_hz={self.highpass_cutoff_hz}: expected 0 < f < "
+                f"{0.25 * self.sample_rate_hz} Hz (a quarter of the sample rate)"
+            )
+        if abs(math.hypot(*self.up_world) - 1.0) > 1e-9:
+            raise ConfigError(f"up_world={self.up_world}: expected a unit vector")
+
+
+DEFAULT_PREPROCESS_SETTINGS = PreprocessSettings()
+
+
+def highpass_coefficients(settings: PreprocessSettings) -> tuple[F64, F64]:
+    """Normalised biquad ``(b, a)`` (``a[0] == 1``) of the Butterworth high-pass."""
+    w0 = 2.0 * math.pi * settings.highpass_cutoff_hz / settings.sample_rate_hz
+    alpha = math.sin(w0) / (2.0 * (1.0 / math.sqrt(2.0)))
+    cos_w0 = math.cos(w0)
+    a0 = 1.0 + alpha
+    b = np.array([(1.0 + cos_w0) / 2.0, -(1.0 + cos_w0), (1.0 + cos_w0) / 2.0]) / a0
+    a = np.array([1.0, -2.0 * cos_w0 / a0, (1.0 - alpha) / a0])
+    return b, a
+
+
+def linear_accel_world(
+    q_world_imu: F64,
+    accel_imu_m_s2: F64,
+    settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS,
+) -> F64:
+    """World-frame acceleration with gravity removed, ``[N, 3]`` m/s² (no filtering)."""
+    up = np.asarray(settings.up_world, dtype=np.float64)
+    return rotation.rotate(q_world_imu, accel_imu_m_s2) - settings.gravity_m_s2 * up
+
+
+def _steady_state(b: F64, x0: F64) -> tuple[F64, F64]:
+    """DF2T state for which a constant input ``x0`` gives output 0."""
+    return -b[0] * x0, b[2] * x0
+
+
+def highpass_batch(x: F64, settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS) -> F64:
+    """High-pass each column of ``x [N, C]``; the same arithmetic as :class:`Preprocessor`."""
+    from scipy.signal import sosfilt
+
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) == 0:
+        return x.copy()
+    b, a = highpass_coefficients(settings)
+    z1, z2 = _steady_state(b, x[0])
+    sos = np.concatenate([b, a])[None, :]
+    zi = np.stack([z1, z2], axis=0)[None, :, :]  # [sections, 2, C]
+    y, _ = sosfilt(sos, x, axis=0, zi=zi)
+    return np.asarray(y, dtype=np.float64)
+
+
+def preprocess_batch(
+    q_world_imu: F64,
+    accel_imu_m_s2: F64,
+    settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS,
+) -> F64:
+    """The md flavour's ``ax ay az``: world frame, gravity removed, high-passed, ``[N, 3]``."""
+    return highpass_batch(linear_accel_world(q_world_imu, accel_imu_m_s2, settings), settings)
+
+
+class Preprocessor:
+    """Per-sample preprocessing as the firmware runs it (allocate once, then ``step``).
+
+    ``step`` returns a view of an internal buffer that the next call overwrites.
+    Intermediates stay inspectable: ``accel_world`` (before the high-pass) and
+    ``output``.
+    """
+
+    def __init__(self, settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS) -> None:
+        self.settings = settings
+        b, a = highpass_coefficients(settings)
+        self._b0, self._b1, self._b2 = (float(v) for v in b)
+        self._a1, self._a2 = float(a[1]), float(a[2])
+        self._g = settings.gravity_m_s2
+        self._up = tuple(float(v) for v in settings.up_world)
+        self._z1 = [0.0, 0.0, 0.0]
+        self._z2 = [0.0, 0.0, 0.0]
+        self._started = False
+        self.accel_world = np.zeros(3)
+        self.output = np.zeros(3)
+
+    def reset(self) -> None:
+        """Forget the filter state; the next sample re-initialises it."""
+        self._started = False
+
+    def step(self, q_world_imu: F64, accel_imu_m_s2: F64) -> F64:
+        """One sample: unit quaternion ``[4]`` and specific force ``[3]`` m/s² → ``[3]`` m/s²."""
+        w, qx, qy, qz = (float(v) for v in q_world_imu)
+        vx, vy, vz = (float(v) for v in accel_imu_m_s2)
+        # v + 2w(u×v) + 2u×(u×v), written out (same maths as rotation.rotate)
+        tx = 2.0 * (qy * vz - qz * vy)
+        ty = 2.0 * (qz * vx - qx * vz)
+        tz = 2.0 * (qx * vy - qy * vx)
+        world = (
+            vx + w * tx + (qy * tz - qz * ty) - self._g * self._up[0],
+            vy + w * ty + (qz * tx - qx * tz) - self._g * self._up[1],
+            vz + w * tz + (qx * ty - qy * tx) - self._g * self._up[2],
+        )
+        b0, b1, b2, a1, a2 = self._b0, self._b1, self._b2, self._a1, self._a2
+        z1, z2, out = self._z1, self._z2, self.output
+        if not self._started:
+            for k in range(3):
+                z1[k] = -b0 * world[k]
+                z2[k] = b2 * world[k]
+            self._started = True
+        for k in range(3):
+            x = world[k]
+            y = b0 * x + z1[k]
+            z1[k] = b1 * x - a1 * y + z2[k]
+            z2[k] = b2 * x - a2 * y
+            out[k] = y
+            self.accel_world[k] = x
+        return out
