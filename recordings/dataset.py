@@ -173,7 +173,7 @@ def read_raw_subject(folder: Path, problems: list[Problem] | None = None) -> Raw
     mocap = Stream.from_table(
         fmt.read_table(folder / fmt.OPTITRACK.file_name, fmt.OPTITRACK, found)
     )
-    if len(accel) > 100:
+    if len(accel) > 100 and np.isfinite(accel.values).all():
         g = float(np.median(np.linalg.norm(accel.values, axis=1)))
         if not 5.0 < g < 15.0:
             found.append(

@@ -348,6 +348,7 @@ def read_table(path: Path, spec: TableSpec, problems: list[Problem] | None = Non
         values = _parse(path, spec, path.read_bytes(), found)
         if values is not None and len(values):
             values = _check_values(path, spec, values, found)
+    found[start:] = sorted(found[start:], key=lambda p: p.line or 0)
     if own:
         raise_if_errors(found[start:])
     if values is None:

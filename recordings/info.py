@@ -25,7 +25,7 @@ HEAD_TURN_DEG = 30.0
 
 @dataclass(frozen=True)
 class SubjectInfo:
-    """Figures of one subject (NaN where a stream is missing)."""
+    """Figures of one subject (``None`` where the stream it needs is missing)."""
 
     split: str
     name: str
@@ -33,20 +33,20 @@ class SubjectInfo:
     imu_rate_hz: float
     imu_dt_jitter_p99_us: float
     imu_gaps: int
-    latency_p50_ms: float
-    latency_p99_ms: float
+    latency_p50_ms: float | None
+    latency_p99_ms: float | None
     motion_fraction: float
     starts: int
     stops: int
-    seconds_per_start: float
-    median_still_s: float
-    median_motion_s: float
+    seconds_per_start: float | None
+    median_still_s: float | None
+    median_motion_s: float | None
     micro_stops: int
-    still_head_turns_30deg: int
-    temperature_min_c: float
-    temperature_max_c: float
-    temperature_rise_c: float
-    mocap_gaps: int
+    still_head_turns_30deg: int | None
+    temperature_min_c: float | None
+    temperature_max_c: float | None
+    temperature_rise_c: float | None
+    mocap_gaps: int | None
 
 
 def _still_head_turns(t_imu: F64, motion: NDArray[np.int8], t_mocap: F64, rotvec: F64) -> int:
@@ -69,7 +69,6 @@ def _still_head_turns(t_imu: F64, motion: NDArray[np.int8], t_mocap: F64, rotvec
 
 def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> SubjectInfo:
     """Figures for one subject from its raw and/or md folders (either may be missing)."""
-    nan = float("nan")
     raw = dataset.read_raw_subject(raw_ref.path) if raw_ref else None
     md = dataset.read_md_subject(md_ref.path) if md_ref else None
     ref = raw_ref or md_ref
@@ -80,6 +79,7 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
     med = float(np.median(dt))
     regular = dt[dt < 1.5 * med]
     latency_ms = (stream.arrival_s - t) * 1e3
+    has_arrival = bool((stream.arrival_s >= 0).all())
     if md is not None:
         t_lab, motion, starts, stops = md.inertial.t_s, md.motion, md.starts_s, md.stops_s
     else:
@@ -89,8 +89,11 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
         starts, stops = labels.events_from_labels(t, motion)
     still, moving = labels.segments(t_lab, motion)
     duration = float(t[-1] - t[0])
-    temp_min = temp_max = temp_rise = nan
-    turns = mocap_gaps = -1
+    temp_min: float | None = None
+    temp_max: float | None = None
+    temp_rise: float | None = None
+    turns: int | None = None
+    mocap_gaps: int | None = None
     if raw is not None:
         if raw.temperature_c is not None and len(raw.temperature_c):
             tc, tv = raw.temperature_c.t_s, raw.temperature_c.values[:, 0]
@@ -108,16 +111,14 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
         imu_rate_hz=1.0 / med,
         imu_dt_jitter_p99_us=float(np.quantile(np.abs(regular - med), 0.99) * 1e6),
         imu_gaps=int((dt >= 1.5 * med).sum()),
-        latency_p50_ms=float(np.median(latency_ms)) if (stream.arrival_s >= 0).all() else nan,
-        latency_p99_ms=float(np.quantile(latency_ms, 0.99))
-        if (stream.arrival_s >= 0).all()
-        else nan,
+        latency_p50_ms=float(np.median(latency_ms)) if has_arrival else None,
+        latency_p99_ms=float(np.quantile(latency_ms, 0.99)) if has_arrival else None,
         motion_fraction=float(motion.mean()),
         starts=len(starts),
         stops=len(stops),
-        seconds_per_start=duration / len(starts) if len(starts) else nan,
-        median_still_s=float(np.median(still)) if len(still) else nan,
-        median_motion_s=float(np.median(moving)) if len(moving) else nan,
+        seconds_per_start=duration / len(starts) if len(starts) else None,
+        median_still_s=float(np.median(still)) if len(still) else None,
+        median_motion_s=float(np.median(moving)) if len(moving) else None,
         micro_stops=int((still < MICRO_STOP_S).sum()),
         still_head_turns_30deg=turns,
         temperature_min_c=temp_min,
@@ -139,24 +140,24 @@ def dataset_info(path: Path) -> list[SubjectInfo]:
     return [subject_info(keys[k].get("raw"), keys[k].get("md")) for k in order]
 
 
-COLUMNS = (
-    ("subject", "{split}/{name}"),
-    ("dur s", "{duration_s:.0f}"),
-    ("IMU Hz", "{imu_rate_hz:.1f}"),
-    ("jit99 µs", "{imu_dt_jitter_p99_us:.0f}"),
-    ("gaps", "{imu_gaps}"),
-    ("lat50 ms", "{latency_p50_ms:.2f}"),
-    ("lat99 ms", "{latency_p99_ms:.2f}"),
-    ("motion", "{motion_fraction:.1%}"),
-    ("starts", "{starts}"),
-    ("s/start", "{seconds_per_start:.1f}"),
-    ("still~ s", "{median_still_s:.2f}"),
-    ("motion~ s", "{median_motion_s:.2f}"),
-    ("micro", "{micro_stops}"),
-    ("turn30", "{still_head_turns_30deg}"),
-    ("T °C", "{temperature_min_c:.1f}-{temperature_max_c:.1f}"),
-    ("T rise", "{temperature_rise_c:+.1f}"),
-    ("mocap gaps", "{mocap_gaps}"),
+COLUMNS: tuple[tuple[str, str, str], ...] = (  # title, field, format
+    ("dur s", "duration_s", "{:.0f}"),
+    ("IMU Hz", "imu_rate_hz", "{:.1f}"),
+    ("jit99 µs", "imu_dt_jitter_p99_us", "{:.0f}"),
+    ("gaps", "imu_gaps", "{}"),
+    ("lat50 ms", "latency_p50_ms", "{:.2f}"),
+    ("lat99 ms", "latency_p99_ms", "{:.2f}"),
+    ("motion", "motion_fraction", "{:.1%}"),
+    ("starts", "starts", "{}"),
+    ("s/start", "seconds_per_start", "{:.1f}"),
+    ("still~ s", "median_still_s", "{:.2f}"),
+    ("motion~ s", "median_motion_s", "{:.2f}"),
+    ("micro", "micro_stops", "{}"),
+    ("turn30", "still_head_turns_30deg", "{}"),
+    ("T min", "temperature_min_c", "{:.1f}"),
+    ("T max", "temperature_max_c", "{:.1f}"),
+    ("T rise", "temperature_rise_c", "{:+.1f}"),
+    ("mocap gaps", "mocap_gaps", "{}"),
 )
 
 LEGEND = (
@@ -168,16 +169,20 @@ LEGEND = (
 
 
 def format_table(infos: list[SubjectInfo]) -> str:
-    """A fixed-width text table of :class:`SubjectInfo` rows."""
-    rows = [[c[0] for c in COLUMNS]]
-    for info in infos:
-        d = asdict(info)
-        rows.append([spec.format(**d) for _, spec in COLUMNS])
-    widths = [max(len(r[k]) for r in rows) for k in range(len(COLUMNS))]
-    lines = [
+    """A fixed-width text table of :class:`SubjectInfo` rows (``-`` where unknown)."""
+    rows = [["subject", *(c[0] for c in COLUMNS)]]
+    for i in infos:
+        d = asdict(i)
+        cells = [f"{i.split}/{i.name}" if i.split else i.name]
+        for _, field, spec in COLUMNS:
+            v = d[field]
+            cells.append("-" if v is None else spec.format(v))
+        rows.append(cells)
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    return "\n".join(
         "  ".join(
-            v.rjust(w) if k else v.ljust(w) for k, (v, w) in enumerate(zip(r, widths, strict=True))
+            v.ljust(w) if k == 0 else v.rjust(w)
+            for k, (v, w) in enumerate(zip(r, widths, strict=True))
         )
         for r in rows
-    ]
-    return "\n".join(lines)
+    )

@@ -115,23 +115,35 @@ class _Planner:
         self.yaw += float(self.plan.yaw_rate_rad_s[s].sum() * self.dt)
         self.i = s.stop
 
-    def _direction(self, choices: dict[str, float], distance_m: float) -> float:
-        """Body-relative walking direction (rad) that keeps the body in the room."""
+    def _room_left(self, rel_dir: float) -> float:
+        """Metres the body can go along a body-relative direction before the room's edge."""
+        a = self.yaw + rel_dir
+        d = (np.cos(a), np.sin(a))
+        left = np.inf
+        for k in range(2):
+            if d[k] > 1e-9:
+                left = min(left, (ROOM_HALF_M - self.pos[k]) / d[k])
+            elif d[k] < -1e-9:
+                left = min(left, (-ROOM_HALF_M - self.pos[k]) / d[k])
+        return float(max(0.0, left))
+
+    def _direction(self, choices: dict[str, float], distance_m: float) -> tuple[float, float]:
+        """A body-relative walking direction (rad) and the room left along it (m).
+
+        Directions are tried in a random order weighted by ``choices``; the
+        first with room for ``distance_m`` wins, else the one with most room.
+        """
         names = list(choices)
         angles = {"fwd": 0.0, "back": np.pi, "left": np.pi / 2, "right": -np.pi / 2}
         order = self.rng.choice(
             len(names), size=len(names), replace=False, p=np.array([choices[k] for k in names])
         )
-        best, best_r = 0.0, np.inf
+        rooms = {k: self._room_left(angles[k]) for k in angles}
         for j in order:
-            a = self.yaw + angles[names[j]]
-            end = self.pos + distance_m * np.array([np.cos(a), np.sin(a)])
-            r = float(np.abs(end).max())
-            if r <= ROOM_HALF_M:
-                return angles[names[j]]
-            if r < best_r:
-                best, best_r = angles[names[j]], r
-        return best
+            if rooms[names[j]] >= distance_m:
+                return angles[names[j]], rooms[names[j]]
+        best = max(rooms, key=lambda k: rooms[k])
+        return angles[best], rooms[best]
 
     def _translate(
         self, s: slice, speed: F64, rel_dir: float, yaw_rate: float, env: F64 | None = None
@@ -177,7 +189,12 @@ class _Planner:
             choices = {**{k: 0.02 for k in ("fwd", "back", "left", "right")}, **choices}
             total = sum(choices.values())
             choices = {k: v / total for k, v in choices.items()}
-            rel = self._direction(choices, speed_v * dur)
+            rel, room = self._direction(choices, speed_v * dur)
+            if room < 0.3:  # boxed in: turn toward the room instead
+                self.turn()
+                return
+            steps = max(1, min(steps, int(0.9 * room * freq / speed_v)))
+            dur = steps / freq
             s = self._span(dur)
             m = s.stop - s.start
             env = _envelope(m, round(min(0.45, dur / 3) * GRID_HZ))
@@ -193,7 +210,11 @@ class _Planner:
         rng = self.rng
         dist = rng.uniform(0.15, 0.45)
         dur = rng.uniform(0.5, 0.9)
-        rel = self._direction({"fwd": 0.4, "back": 0.3, "left": 0.15, "right": 0.15}, dist)
+        rel, room = self._direction({"fwd": 0.4, "back": 0.3, "left": 0.15, "right": 0.15}, dist)
+        dist = min(dist, 0.9 * room)
+        if dist < 0.1:
+            self.turn()
+            return
         s = self._span(dur)
         m = s.stop - s.start
         u = (np.arange(m) + 0.5) / m
@@ -206,7 +227,10 @@ class _Planner:
         speed_v = rng.uniform(0.08, 0.3)
         dur = rng.uniform(1.0, 3.0)
         freq = rng.uniform(1.2, 1.8)
-        rel = self._direction({"fwd": 0.3, "back": 0.2, "left": 0.25, "right": 0.25}, speed_v * dur)
+        rel, room = self._direction(
+            {"fwd": 0.3, "back": 0.2, "left": 0.25, "right": 0.25}, speed_v * dur
+        )
+        dur = max(0.6, min(dur, 0.9 * room / speed_v))
         s = self._span(dur)
         m = s.stop - s.start
         env = _envelope(m, round(0.3 * GRID_HZ))
@@ -287,7 +311,7 @@ def _gaze(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> Non
             ]
         )
         amp = float(np.abs(target - cur).max())
-        peak = np.clip(rng.lognormal(np.log(60.0), 0.5), 20, 220) * DEG * prof.vigour
+        peak = np.clip(rng.lognormal(np.log(45.0), 0.5), 15, 220) * DEG * prof.vigour
         dur = max(0.15, 1.875 * amp / peak)
         k = min(n - i, max(1, round(dur * GRID_HZ)))
         u = (np.arange(k) + 1) / round(dur * GRID_HZ)

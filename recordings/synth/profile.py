@@ -23,7 +23,7 @@ DEG = np.pi / 180.0
 ACTIVITIES = ("stand", "walk", "single_step", "shuffle", "turn", "lean")
 # Base mix (probability of picking each activity next); each subject's mix is
 # a Dirichlet draw around it.
-BASE_MIX = (0.25, 0.29, 0.15, 0.13, 0.11, 0.07)
+BASE_MIX = (0.23, 0.32, 0.15, 0.13, 0.11, 0.06)
 
 
 @dataclass(frozen=True)
@@ -143,8 +143,8 @@ def draw_profile(
         restlessness=float(rng.uniform(0.6, 1.5)),
         mix=tuple(float(v) for v in mix),
         ambient_c=float(rng.uniform(21.0, 27.0)),
-        warmup_c=float(rng.uniform(8.0, 15.0)),
-        warmup_tau_s=float(rng.uniform(150.0, 300.0)),
+        warmup_c=float(rng.uniform(10.0, 15.0)),
+        warmup_tau_s=float(rng.uniform(240.0, 400.0)),
         accel_noise_m_s2=float(rng.uniform(150e-6, 250e-6) * g * np.sqrt(bandwidth)),
         accel_bias_m_s2=_vec(rng, 0.020 * g, 0.060 * g),
         accel_tempco_m_s2_k=_vec(rng, 0.5e-3 * g, 1.0e-3 * g),

@@ -6,7 +6,7 @@ misalignment)`` and the bias is a quadratic in temperature plus a slow
 Gauss–Markov bias instability. Sample times run on the headset's own clock
 (±50 ppm) with tens of µs of jitter and occasional dropped samples; arrival
 times follow a USB polling model (1–3 ms polls, occasional OS hiccups; 0.1–5
-ms latency). Temperature warms from ambient by 8–15 °C with a 2.5–5 min time
+ms latency). Temperature warms from ambient by 10–15 °C with a 4–6.7 min time
 constant (every subject starts with a cold headset) and is reported in
 0.5 °C steps. Magnetometer (µT): Earth field (52 µT, inclination 72°) plus
 room anomalies (steel near the walls as magnetic dipoles, and transient
