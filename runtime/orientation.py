@@ -1,0 +1,305 @@
+"""Purely inertial orientation: a complementary filter after LaValle et al. 2014.
+
+Owns :class:`OrientationFilter`, which turns calibrated gyro, accelerometer
+and (optionally) magnetometer samples into ``q_world_imu`` (Hamilton
+``[w, x, y, z]``, world z-up; see :mod:`pluto.runtime.rotation`). Per step:
+
+1. *Gyro*: ``q ← q ⊗ exp(½ ω dt)``, the exact exponential map for a rate held
+   over the step (body-frame rate, right-multiplied).
+2. *Tilt* (LaValle's tilt correction): the accelerometer rotated into the world, ``â_w``,
+   should point up. The tilt error is ``φ = ∠(â_w, ẑ)``; when
+   ``| ‖a‖ − g | ≤ accel_rejection_m_s2`` the world-frame rotation by
+   ``min(1, tilt_gain_per_s·dt)·φ`` about ``â_w × ẑ`` is applied on the left.
+3. *Yaw* (LaValle's yaw correction): the calibrated field rotated into the world and
+   projected onto the horizontal is compared with a reference direction; the
+   signed angle ``θ`` to it is corrected by ``min(1, yaw_gain_per_s·dt)·θ``
+   about world ẑ only. Skipped (``mag_rejected``) without a field, on a
+   :class:`~pluto.runtime.magcal.MagnetometerMonitor` anomaly, or when the
+   horizontal field is below ``min_horizontal_field_ut``.
+
+*Initialisation*: the first valid sample (not integrated) sets the tilt from
+the accelerometer (shortest arc from ``â`` to ẑ). With a usable field the yaw makes its
+horizontal part point along world +x (magnetic north) and that is the
+reference; otherwise the yaw stays arbitrary and the reference is captured,
+in the current frame, at the first usable field. After a magnetometer
+recalibration (monitor ``epoch`` changes) the reference is re-captured the
+same way, so the estimate does not jump. For ``init_duration_us`` both gains
+are ``init_gain_per_s`` (``initialising`` is set).
+
+*Bad input* (all counted): ``dt_us <= 0`` (duplicate or out of order) skips
+the sample; a NaN/inf in gyro or accel skips the sample and carries its
+``dt_us`` into the next valid one; a NaN/inf field drops only the field;
+``dt_us`` (after the carry) above ``max_dt_us`` is clamped to it, since
+holding one gyro reading over a longer gap is a guess either way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.runtime.errors import ConfigError
+from pluto.runtime.magcal import MagnetometerMonitor
+from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class OrientationSettings:
+    """Gains (fraction of the error removed per second), thresholds, limits.
+
+    Tilt gain 1 /s: 1 s time constant, steady tilt error ≈ residual gyro bias /
+    gain (0.06° for a 0.001 rad/s residual). Yaw gain 0.2 /s: slower, since the
+    indoor field is noisier than gravity. The rejection threshold 0.5 m/s²
+    keeps head accelerations beyond ~0.05 g out of the tilt correction. The
+    first second runs both corrections at 10 /s to converge fast. ``max_dt_us``
+    50 ms = 25 samples at 500 Hz: longer gaps are clamped.
+    """
+
+    gravity_m_s2: float = STANDARD_GRAVITY_M_S2
+    tilt_gain_per_s: float = 1.0
+    yaw_gain_per_s: float = 0.2
+    init_gain_per_s: float = 10.0
+    init_duration_us: int = 1_000_000
+    accel_rejection_m_s2: float = 0.5
+    min_horizontal_field_ut: float = 2.0
+    max_dt_us: int = 50_000
+
+    def __post_init__(self) -> None:
+        gains = (self.tilt_gain_per_s, self.yaw_gain_per_s, self.init_gain_per_s)
+        if min(gains) < 0.0 or max(gains) > 1000.0:
+            raise ConfigError(f"gains {gains} /s: expected 0..1000")
+        if self.init_duration_us < 0 or not 0 < self.max_dt_us <= 10_000_000:
+            raise ConfigError("init_duration_us: expected >= 0; max_dt_us: expected 1..1e7 µs")
+        if not (self.accel_rejection_m_s2 > 0.0 and self.min_horizontal_field_ut >= 0.0):
+            raise ConfigError("accel_rejection_m_s2: expected > 0; min_horizontal_field_ut >= 0")
+        if not self.gravity_m_s2 > 0.0:
+            raise ConfigError(f"gravity_m_s2={self.gravity_m_s2}: expected > 0")
+
+
+DEFAULT_ORIENTATION_SETTINGS = OrientationSettings()
+
+
+@dataclass(frozen=True)
+class OrientationStates:
+    """A snapshot of the filter's internals (like Fusion's ``GetInternalStates``)."""
+
+    q_world_imu: tuple[float, float, float, float]
+    gravity_imu_m_s2: tuple[float, float, float]
+    initialising: bool
+    accel_rejected: bool
+    mag_rejected: bool
+    mag_anomaly: bool
+    tilt_error_rad: float
+    yaw_error_rad: float
+    nonfinite_count: int
+    nonfinite_mag_count: int
+    bad_dt_count: int
+    clamped_dt_count: int
+
+
+class OrientationFilter:
+    """Gyro integration with accelerometer tilt and magnetometer yaw correction.
+
+    ``mag_monitor``: given, ``mag_ut`` passed to :meth:`step` is *raw* and goes
+    through the monitor (calibration + anomaly, fed with this filter's up
+    estimate); absent, ``mag_ut`` must already be calibrated and is never
+    flagged anomalous. :meth:`step` returns ``q`` (list ``[w, x, y, z]``),
+    which the next call overwrites.
+    """
+
+    def __init__(
+        self, settings: OrientationSettings = DEFAULT_ORIENTATION_SETTINGS,
+        mag_monitor: MagnetometerMonitor | None = None,
+    ) -> None:
+        self.settings = settings
+        self.mag_monitor = mag_monitor
+        self.q = [1.0, 0.0, 0.0, 0.0]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the orientation and counters; the next valid sample initialises."""
+        self.q[:] = [1.0, 0.0, 0.0, 0.0]
+        self.initialised = False
+        self.initialising = True
+        self.accel_rejected = False
+        self.mag_rejected = True
+        self.mag_anomaly = False
+        self.tilt_error_rad = 0.0
+        self.yaw_error_rad = 0.0
+        self.nonfinite_count = 0
+        self.nonfinite_mag_count = 0
+        self.bad_dt_count = 0
+        self.clamped_dt_count = 0
+        self._pending_us = 0
+        self._since_init_us = 0
+        self._ref: tuple[float, float] | None = None
+        self._epoch = -1
+
+    def step(
+        self, dt_us: int, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float],
+        mag_ut: Sequence[float] | None = None,
+    ) -> list[float]:
+        """One sample: ``dt_us`` since the previous one, gyro ``[3]`` rad/s,
+        specific force ``[3]`` m/s², field ``[3]`` µT or None (IMU frame)."""
+        s = self.settings
+        if dt_us <= 0:
+            self.bad_dt_count += 1
+            return self.q
+        gx, gy, gz = gyro_rad_s[0], gyro_rad_s[1], gyro_rad_s[2]
+        ax, ay, az = accel_m_s2[0], accel_m_s2[1], accel_m_s2[2]
+        if not math.isfinite(gx + gy + gz + ax + ay + az):
+            self.nonfinite_count += 1
+            self._pending_us += dt_us
+            return self.q
+        dt_us += self._pending_us
+        self._pending_us = 0
+        if dt_us > s.max_dt_us:
+            self.clamped_dt_count += 1
+            dt_us = s.max_dt_us
+        if mag_ut is not None and not math.isfinite(mag_ut[0] + mag_ut[1] + mag_ut[2]):
+            self.nonfinite_mag_count += 1
+            mag_ut = None
+        if not self.initialised:
+            self._initialise(dt_us, ax, ay, az, mag_ut)
+            return self.q
+        dt = dt_us * 1e-6
+        if self.initialising:
+            self._since_init_us += dt_us
+            self.initialising = self._since_init_us < s.init_duration_us
+        tilt_gain = s.init_gain_per_s if self.initialising else s.tilt_gain_per_s
+        yaw_gain = s.init_gain_per_s if self.initialising else s.yaw_gain_per_s
+        q = self.q
+        w, x, y, z = q[0], q[1], q[2], q[3]
+        # 1. gyro: q ⊗ [cos(θ/2), sin(θ/2) ω/|ω|], θ = |ω| dt
+        rate = math.sqrt(gx * gx + gy * gy + gz * gz)
+        half = 0.5 * rate * dt
+        k = math.sin(half) / rate if rate > 1e-12 else 0.5 * dt
+        c, vx, vy, vz = math.cos(half), k * gx, k * gy, k * gz
+        w, x, y, z = (w * c - x * vx - y * vy - z * vz, w * vx + x * c + y * vz - z * vy,
+                      w * vy - x * vz + y * c + z * vx, w * vz + x * vy - y * vx + z * c)
+        # 2. tilt: accel into the world (v + w·t + u×t, t = 2 u×v)
+        tx, ty, tz = 2.0 * (y * az - z * ay), 2.0 * (z * ax - x * az), 2.0 * (x * ay - y * ax)
+        awx = ax + w * tx + (y * tz - z * ty)
+        awy = ay + w * ty + (z * tx - x * tz)
+        awz = az + w * tz + (x * ty - y * tx)
+        horiz = math.sqrt(awx * awx + awy * awy)
+        self.tilt_error_rad = math.atan2(horiz, awz)
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        self.accel_rejected = abs(norm - s.gravity_m_s2) > s.accel_rejection_m_s2
+        if not self.accel_rejected and horiz > 0.0:
+            beta = min(1.0, tilt_gain * dt) * self.tilt_error_rad
+            sb = math.sin(0.5 * beta) / horiz
+            dw, dx, dy = math.cos(0.5 * beta), sb * awy, -sb * awx
+            w, x, y, z = (dw * w - dx * x - dy * y, dw * x + dx * w + dy * z,
+                          dw * y - dx * z + dy * w, dw * z + dx * y - dy * x)
+        # 3. yaw from the field
+        if mag_ut is not None:
+            up = (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+            field = self._usable_field(dt_us, mag_ut, up)
+            if field is not None:
+                hx, hy = self._horizontal(w, x, y, z, field)
+                nh = math.sqrt(hx * hx + hy * hy)
+                if nh < s.min_horizontal_field_ut:
+                    self.mag_rejected = True
+                elif self._ref is None:
+                    self._ref = (hx / nh, hy / nh)
+                else:
+                    rx, ry = self._ref
+                    self.yaw_error_rad = math.atan2(hx * ry - hy * rx, hx * rx + hy * ry)
+                    beta = min(1.0, yaw_gain * dt) * self.yaw_error_rad
+                    dw, dz = math.cos(0.5 * beta), math.sin(0.5 * beta)
+                    w, x, y, z = dw * w - dz * z, dw * x - dz * y, dw * y + dz * x, dw * z + dz * w
+        else:
+            self.mag_rejected = True
+        n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        q[0], q[1], q[2], q[3] = w * n, x * n, y * n, z * n
+        return q
+
+    def _usable_field(
+        self, dt_us: int, mag_ut: Sequence[float], up_imu: tuple[float, float, float]
+    ) -> Sequence[float] | None:
+        """Calibrated field if usable for yaw, else None (sets the mag flags)."""
+        mon = self.mag_monitor
+        if mon is None:
+            self.mag_rejected = False
+            return mag_ut
+        usable = mon.step(dt_us, mag_ut, up_imu)
+        self.mag_anomaly = mon.anomaly
+        if mon.epoch != self._epoch:
+            self._epoch = mon.epoch
+            self._ref = None  # recalibrated: re-capture the reference in the current frame
+        self.mag_rejected = not usable
+        return mon.mag_ut if usable else None
+
+    @staticmethod
+    def _horizontal(
+        w: float, x: float, y: float, z: float, v: Sequence[float]
+    ) -> tuple[float, float]:
+        """World x, y of ``rotate(q, v)``."""
+        vx, vy, vz = v[0], v[1], v[2]
+        tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+        return vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz)
+
+    def _initialise(
+        self, dt_us: int, ax: float, ay: float, az: float, mag_ut: Sequence[float] | None
+    ) -> None:
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        if norm == 0.0:
+            return  # no direction yet: wait for the next sample
+        ux, uy, uz = ax / norm, ay / norm, az / norm
+        if uz < -1.0 + 1e-9:
+            w, x, y, z = 0.0, 1.0, 0.0, 0.0  # upside down: half turn about x
+        else:
+            w, x, y, z = 1.0 + uz, uy, -ux, 0.0  # shortest arc from â to ẑ, unnormalised
+            n = 1.0 / math.sqrt(w * w + x * x + y * y)
+            w, x, y = w * n, x * n, y * n
+        self.tilt_error_rad = 0.0
+        if mag_ut is not None:
+            field = self._usable_field(dt_us, mag_ut, (ux, uy, uz))
+            if field is not None:
+                hx, hy = self._horizontal(w, x, y, z, field)
+                if math.hypot(hx, hy) >= self.settings.min_horizontal_field_ut:
+                    psi = -math.atan2(hy, hx)  # rotate about ẑ so the field points along +x
+                    dw, dz = math.cos(0.5 * psi), math.sin(0.5 * psi)
+                    w, x, y, z = dw * w - dz * z, dw * x - dz * y, dw * y + dz * x, dw * z + dz * w
+                    self._ref = (1.0, 0.0)
+                else:
+                    self.mag_rejected = True
+        self.q[:] = [w, x, y, z]
+        self.initialised = True
+        self._since_init_us = 0
+        self.initialising = self.settings.init_duration_us > 0
+
+    def gravity_imu_m_s2(self) -> tuple[float, float, float]:
+        """Expected still accelerometer reading ``g · R(q)ᵀ ẑ`` [3] m/s² (IMU frame)."""
+        w, x, y, z = self.q
+        g = self.settings.gravity_m_s2
+        return (g * 2.0 * (x * z - w * y), g * 2.0 * (y * z + w * x),
+                g * (1.0 - 2.0 * (x * x + y * y)))
+
+    def internal_states(self) -> OrientationStates:
+        """Snapshot of the estimate, flags, last errors and counters (allocates)."""
+        w, x, y, z = self.q
+        return OrientationStates(
+            (w, x, y, z), self.gravity_imu_m_s2(), self.initialising, self.accel_rejected,
+            self.mag_rejected, self.mag_anomaly, self.tilt_error_rad, self.yaw_error_rad,
+            self.nonfinite_count, self.nonfinite_mag_count, self.bad_dt_count,
+            self.clamped_dt_count,
+        )
+
+    def run(
+        self, dt_us: NDArray[np.int64], gyro_rad_s: F64, accel_m_s2: F64, mag_ut: F64 | None = None
+    ) -> F64:
+        """:meth:`step` over ``[N]`` dt and ``[N, 3]`` samples; quaternions ``[N, 4]``."""
+        out = np.empty((len(dt_us), 4))
+        g, a = np.asarray(gyro_rad_s).tolist(), np.asarray(accel_m_s2).tolist()
+        m = np.asarray(mag_ut).tolist() if mag_ut is not None else None
+        for i, d in enumerate(np.asarray(dt_us).tolist()):
+            out[i] = self.step(d, g[i], a[i], m[i] if m is not None else None)
+        return out

@@ -1,0 +1,186 @@
+"""Magnetometer ellipsoid fit, anomaly flag and recalibration on persistence."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pluto.runtime import magcal, rotation
+from pluto.runtime.errors import PlutoError
+
+FIELD_UT = 52.0
+DIP_RAD = math.radians(72.0)
+B_WORLD_UT = FIELD_UT * np.array([math.cos(DIP_RAD), 0.0, -math.sin(DIP_RAD)])
+HARD_IRON_UT = np.array([20.0, -15.0, 30.0])
+_W = np.array([[1.10, 0.05, -0.03], [0.05, 0.95, 0.02], [-0.03, 0.02, 1.00]])
+SOFT_IRON = _W / np.linalg.det(_W) ** (1.0 / 3.0)  # symmetric, det 1 (the model's gauge)
+RATE_HZ = 100
+DT_US = 1_000_000 // RATE_HZ
+
+
+def raw_field(b_imu_ut: np.ndarray, rng: np.random.Generator, noise_ut: float = 0.4) -> np.ndarray:
+    return b_imu_ut @ SOFT_IRON.T + HARD_IRON_UT + noise_ut * rng.standard_normal(b_imu_ut.shape)
+
+
+def head_motion(seconds: float) -> np.ndarray:
+    """``q_world_imu [N, 4]`` of a head looking around: yaw sweeps, pitch and roll nods."""
+    t = np.arange(int(seconds * RATE_HZ)) / RATE_HZ
+    return rotation.from_euler_zyx(0.9 * t, 0.8 * np.sin(0.37 * t), 0.6 * np.sin(0.61 * t + 1.0))
+
+
+def test_fit_recovers_hard_and_soft_iron() -> None:
+    rng = np.random.default_rng(10)
+    d = rng.standard_normal((300, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    cal = magcal.fit_ellipsoid(raw_field(FIELD_UT * d, rng, noise_ut=0.5))
+    assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
+    assert np.allclose(np.asarray(cal.soft_iron).reshape(3, 3), np.linalg.inv(SOFT_IRON), atol=0.02)
+    assert abs(cal.field_ut - FIELD_UT) < 0.5
+    assert cal.residual_ut < 1.0
+    assert cal.dip_rad is None
+
+
+def calibration_dance(n: int, rng: np.random.Generator) -> np.ndarray:
+    """``q_world_imu [n, 4]`` uniformly random: the headset turned in every direction."""
+    q = rng.standard_normal((n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def test_full_fit_gives_the_dip_reference() -> None:
+    rng = np.random.default_rng(11)
+    q = calibration_dance(300, rng)
+    b_imu = rotation.rotate_inverse(q, B_WORLD_UT)
+    up_imu = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
+    cal = magcal.fit_ellipsoid(raw_field(b_imu, rng), up_imu)
+    assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
+    assert cal.dip_rad is not None and abs(cal.dip_rad - DIP_RAD) < math.radians(1.0)
+    calibrated = cal.apply(raw_field(b_imu, rng))
+    assert np.allclose(np.linalg.norm(calibrated, axis=1), cal.field_ut, atol=2.0)
+
+
+def test_head_motion_cap_is_refused_by_the_full_fit_but_not_the_hard_iron_refit() -> None:
+    rng = np.random.default_rng(12)
+    q = head_motion(20.0)[::5]  # 20 s of looking around: a cap of field directions
+    b_imu = rotation.rotate_inverse(q, B_WORLD_UT)
+    up_imu = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
+    raw = raw_field(b_imu, rng)
+    with pytest.raises(magcal.MagCalibrationError, match="ill-conditioned"):
+        magcal.fit_ellipsoid(raw, up_imu)
+    cal = magcal.fit_hard_iron(raw, np.linalg.inv(SOFT_IRON), up_imu)
+    assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
+    assert abs(cal.field_ut - FIELD_UT) < 0.5
+    assert cal.dip_rad is not None and abs(cal.dip_rad - DIP_RAD) < math.radians(1.0)
+
+
+def test_degenerate_inputs_are_refused() -> None:
+    rng = np.random.default_rng(18)
+    with pytest.raises(magcal.MagCalibrationError, match="expected"):
+        magcal.fit_ellipsoid(rng.standard_normal((20, 3)) * 50.0)
+    # yaw-only turns of a level headset: the samples lie on a circle (a plane)
+    psi = np.linspace(0.0, 2.0 * np.pi, 200)
+    q = rotation.from_euler_zyx(psi, 0.0 * psi, 0.0 * psi)
+    planar = raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng, noise_ut=0.1)
+    with pytest.raises(magcal.MagCalibrationError, match="planar"):
+        magcal.fit_ellipsoid(planar)
+    with pytest.raises(magcal.MagCalibrationError, match="NaN"):
+        bad = raw_field(FIELD_UT * rng.standard_normal((100, 3)), rng)
+        bad[3, 1] = np.nan
+        magcal.fit_ellipsoid(bad)
+    assert issubclass(magcal.MagCalibrationError, PlutoError)
+
+
+def reference_calibration() -> magcal.MagCalibration:
+    rng = np.random.default_rng(13)
+    q = calibration_dance(300, rng)
+    return magcal.fit_ellipsoid(
+        raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng),
+        rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0])),
+    )
+
+
+def run_monitor(
+    monitor: magcal.MagnetometerMonitor, q: np.ndarray, disturbance_ut: np.ndarray,
+    rng: np.random.Generator,
+) -> dict[str, np.ndarray]:
+    """Step the monitor over ``q [N, 4]`` with a world-frame disturbance ``[N, 3]``."""
+    b_imu = rotation.rotate_inverse(q, B_WORLD_UT + disturbance_ut)
+    raw = raw_field(b_imu, rng).tolist()
+    up = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0])).tolist()
+    log: dict[str, list[float]] = {"anomaly": [], "usable": [], "recalibrating": []}
+    for m, u in zip(raw, up, strict=True):
+        log["usable"].append(monitor.step(DT_US, m, u))
+        log["anomaly"].append(monitor.anomaly)
+        log["recalibrating"].append(monitor.recalibrating)
+    return {k: np.asarray(v) for k, v in log.items()}
+
+
+def test_anomaly_flags_a_20ut_disturbance_and_not_clean_data() -> None:
+    rng = np.random.default_rng(14)
+    q = head_motion(30.0)
+    n = len(q)
+    dist = np.zeros((n, 3))
+    dist[1000:1300] = [0.0, 20.0, 0.0]  # horizontal, across the field: mostly a dip change
+    dist[2000:2300] = 20.0 * B_WORLD_UT / FIELD_UT  # along the field: a magnitude change
+    monitor = magcal.MagnetometerMonitor(calibration=reference_calibration())
+    log = run_monitor(monitor, q, dist, rng)
+    clean = np.ones(n, dtype=bool)
+    clean[1000:1300 + RATE_HZ] = clean[2000:2300 + RATE_HZ] = False  # + clearing time
+    assert not log["anomaly"][clean].any()
+    assert log["anomaly"][1000:1300].mean() > 0.95 and log["anomaly"][2000:2300].all()
+    assert log["anomaly"][1002] and log["anomaly"][2000]  # flagged at once
+    assert not log["usable"][1000:1300].any()
+    assert not log["recalibrating"].any() and monitor.recalibrations == 0
+
+
+def test_magnitude_check_works_without_an_up_direction() -> None:
+    rng = np.random.default_rng(15)
+    monitor = magcal.MagnetometerMonitor(calibration=reference_calibration())
+    q = head_motion(2.0)
+    raw = raw_field(rotation.rotate_inverse(q, 1.2 * B_WORLD_UT), rng).tolist()
+    flags = [not monitor.step(DT_US, m, None) for m in raw]
+    assert all(flags) and monitor.field_error_ut > 6.0
+
+
+def test_persistent_anomaly_triggers_recalibration() -> None:
+    rng = np.random.default_rng(16)
+    settings = magcal.DEFAULT_MAGCAL_SETTINGS
+    q = head_motion(25.0)
+    d_world = np.array([12.0, 16.0, 0.0])  # 20 µT, present from 2 s on
+    dist = np.zeros((len(q), 3))
+    dist[2 * RATE_HZ:] = d_world
+    monitor = magcal.MagnetometerMonitor(settings, reference_calibration())
+    epoch = monitor.epoch
+    log = run_monitor(monitor, q, dist, rng)
+    start = 2 * RATE_HZ + settings.recalibrate_after_us // DT_US
+    assert not log["recalibrating"][: start - 5].any() and log["recalibrating"][start + 5]
+    assert monitor.recalibrations == 1 and monitor.epoch == epoch + 1
+    assert not monitor.anomaly and not log["anomaly"][-RATE_HZ:].any()
+    assert monitor.calibration is not None
+    assert abs(monitor.calibration.field_ut - np.linalg.norm(B_WORLD_UT + d_world)) < 1.0
+    assert np.all(np.abs(np.asarray(monitor.calibration.hard_iron_ut) - HARD_IRON_UT) < 1.5)
+
+
+def test_transient_anomaly_does_not_recalibrate_and_planar_collection_retries() -> None:
+    rng = np.random.default_rng(17)
+    monitor = magcal.MagnetometerMonitor(calibration=reference_calibration())
+    q = head_motion(8.0)
+    dist = np.zeros((len(q), 3))
+    dist[100:600] = [0.0, 0.0, 25.0]
+    run_monitor(monitor, q, dist, rng)
+    assert monitor.recalibrations == 0 and not monitor.anomaly
+    # no calibration and a level head turning about yaw only: fits are refused, kept trying
+    fresh = magcal.MagnetometerMonitor()
+    psi = np.arange(12 * RATE_HZ) * 0.02
+    flat = rotation.from_euler_zyx(psi, 0.0 * psi, 0.0 * psi)
+    log = run_monitor(fresh, flat, np.zeros((len(flat), 3)), rng)
+    assert not log["usable"].any() and fresh.failed_fits >= 2
+    assert "planar" in fresh.last_fit_error and fresh.recalibrating
+
+
+def test_settings_are_validated() -> None:
+    with pytest.raises(PlutoError):
+        magcal.MagCalSettings(min_samples=5)
+    with pytest.raises(PlutoError):
+        magcal.MagCalSettings(recalibrate_after_us=0)
