@@ -85,7 +85,7 @@ def md_from_raw(
     gyro_world = rotation.rotate(q, gyro)
     motion = labels.motion_labels(t, raw.mocap.t_s, raw.mocap.values[:, 3:], label_settings)
     starts, stops = labels.events_from_labels(t, motion)
-    values = np.round(np.column_stack([accel_world, gyro_world]), 6) + 0.0
+    values = np.asarray(np.round(np.column_stack([accel_world, gyro_world]), 6) + 0.0, np.float64)
     return MdSubject(
         raw.name, Stream(t.copy(), acc.arrival_s.copy(), values), motion, starts, stops
     )

@@ -52,7 +52,7 @@ def imu_motion(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -
     """Integrate the plan and differentiate the IMU's path (vectorised over the grid)."""
     dt = 1.0 / GRID_HZ
     n = plan.n
-    t = np.arange(n) * dt
+    t = np.arange(n, dtype=np.float64) * dt
     body_xy = plan.start_xy_m + np.cumsum(plan.vel_xy_m_s, axis=0) * dt
     body_yaw = plan.start_yaw_rad + np.cumsum(plan.yaw_rate_rad_s) * dt
     c, s = np.cos(body_yaw), np.sin(body_yaw)
