@@ -39,6 +39,14 @@ def add_all(sub: Any) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing md/ folder")
     p.set_defaults(func=cmd_md)
 
+    p = dsub.add_parser("import", help="convert other recordings to the Pluto raw flavour")
+    p.add_argument("format", choices=["classyglass"], help="source format")
+    p.add_argument("src", type=Path, help="folder with the source files")
+    p.add_argument("--out", type=Path, required=True, help="dataset root to write raw/ into")
+    p.add_argument("--rate", type=float, default=None, help="resample the IMU to this rate, Hz")
+    p.add_argument("--force", action="store_true", help="replace an existing raw/ folder")
+    p.set_defaults(func=cmd_import)
+
     p = dsub.add_parser("check", help="validate every file; report all problems")
     p.add_argument("path", type=Path)
     p.set_defaults(func=cmd_check)
@@ -94,6 +102,20 @@ def cmd_md(args: argparse.Namespace) -> int:
     print(
         f"wrote {out}/ (labels: ‖v‖ < {settings.speed_threshold_m_s} m/s is stillness, "
         f"{settings.smoothing_window_s} s smoothing; high-pass {cutoff} Hz)"
+    )
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from pluto.recordings import importers
+
+    subjects = importers.import_classyglass(args.src, args.out, args.rate, overwrite=args.force)
+    for s in subjects:
+        print(
+            f"{s.name}: {len(s.subject.accel_m_s2)} IMU samples, activity {s.activity} (real data)"
+        )
+    print(
+        f"wrote {args.out}/raw/test/ ({len(subjects)} subjects; no mocap, so no per-sample labels)"
     )
     return 0
 

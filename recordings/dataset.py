@@ -54,6 +54,8 @@ class RawSubject:
     ``accel_m_s2``/``gyro_rad_s``/``mag_ut`` values are ``[N, 3]``;
     ``temperature_c`` values ``[N, 1]``; ``mocap`` values ``[M, 6]`` =
     rotation vector (rad) and translation (m) of the global-from-local pose.
+    Magnetometer, temperature and mocap may be missing (``None``): real
+    recordings without motion capture can be read, but make no labels.
     """
 
     name: str
@@ -61,7 +63,7 @@ class RawSubject:
     gyro_rad_s: Stream
     mag_ut: Stream | None
     temperature_c: Stream | None
-    mocap: Stream
+    mocap: Stream | None
 
 
 @dataclass(frozen=True)
@@ -170,9 +172,7 @@ def read_raw_subject(folder: Path, problems: list[Problem] | None = None) -> Raw
     gyro = Stream.from_table(fmt.read_table(folder / fmt.GYROSCOPE.file_name, fmt.GYROSCOPE, found))
     mag = _optional(folder, fmt.MAGNETOMETER, found)
     temp = _optional(folder, fmt.TEMPERATURE, found)
-    mocap = Stream.from_table(
-        fmt.read_table(folder / fmt.OPTITRACK.file_name, fmt.OPTITRACK, found)
-    )
+    mocap = _optional(folder, fmt.OPTITRACK, found)
     if len(accel) > 100 and np.isfinite(accel.values).all():
         g = float(np.median(np.linalg.norm(accel.values, axis=1)))
         if not 5.0 < g < 15.0:

@@ -35,13 +35,13 @@ class SubjectInfo:
     imu_gaps: int
     latency_p50_ms: float | None
     latency_p99_ms: float | None
-    motion_fraction: float
-    starts: int
-    stops: int
+    motion_fraction: float | None
+    starts: int | None
+    stops: int | None
     seconds_per_start: float | None
     median_still_s: float | None
     median_motion_s: float | None
-    micro_stops: int
+    micro_stops: int | None
     still_head_turns_30deg: int | None
     temperature_min_c: float | None
     temperature_max_c: float | None
@@ -80,14 +80,17 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
     regular = dt[dt < 1.5 * med]
     latency_ms = (stream.arrival_s - t) * 1e3
     has_arrival = bool((stream.arrival_s >= 0).all())
+    motion: NDArray[np.int8] | None = None
+    t_lab = t
+    starts = stops = still = moving = np.zeros(0)
     if md is not None:
         t_lab, motion, starts, stops = md.inertial.t_s, md.motion, md.starts_s, md.stops_s
-    else:
-        assert raw is not None
+    elif raw is not None and raw.mocap is not None:
         motion = labels.motion_labels(t, raw.mocap.t_s, raw.mocap.values[:, 3:])
-        t_lab = t
         starts, stops = labels.events_from_labels(t, motion)
-    still, moving = labels.segments(t_lab, motion)
+    labelled = motion is not None
+    if motion is not None:
+        still, moving = labels.segments(t_lab, motion)
     duration = float(t[-1] - t[0])
     temp_min: float | None = None
     temp_max: float | None = None
@@ -101,9 +104,10 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
             first = tv[tc <= tc[0] + 60.0].mean()
             last = tv[tc >= tc[-1] - 60.0].mean()
             temp_rise = float(last - first)
-        mdt = np.diff(raw.mocap.t_s)
-        mocap_gaps = int((mdt > 1.5 * np.median(mdt)).sum())
-        turns = _still_head_turns(t_lab, motion, raw.mocap.t_s, raw.mocap.values[:, :3])
+        if raw.mocap is not None and motion is not None:
+            mdt = np.diff(raw.mocap.t_s)
+            mocap_gaps = int((mdt > 1.5 * np.median(mdt)).sum())
+            turns = _still_head_turns(t_lab, motion, raw.mocap.t_s, raw.mocap.values[:, :3])
     return SubjectInfo(
         split=ref.split,
         name=ref.name,
@@ -113,13 +117,13 @@ def subject_info(raw_ref: SubjectRef | None, md_ref: SubjectRef | None) -> Subje
         imu_gaps=int((dt >= 1.5 * med).sum()),
         latency_p50_ms=float(np.median(latency_ms)) if has_arrival else None,
         latency_p99_ms=float(np.quantile(latency_ms, 0.99)) if has_arrival else None,
-        motion_fraction=float(motion.mean()),
-        starts=len(starts),
-        stops=len(stops),
+        motion_fraction=float(motion.mean()) if motion is not None else None,
+        starts=len(starts) if labelled else None,
+        stops=len(stops) if labelled else None,
         seconds_per_start=duration / len(starts) if len(starts) else None,
         median_still_s=float(np.median(still)) if len(still) else None,
         median_motion_s=float(np.median(moving)) if len(moving) else None,
-        micro_stops=int((still < MICRO_STOP_S).sum()),
+        micro_stops=int((still < MICRO_STOP_S).sum()) if labelled else None,
         still_head_turns_30deg=turns,
         temperature_min_c=temp_min,
         temperature_max_c=temp_max,

@@ -53,6 +53,11 @@ def md_from_raw(
 ) -> MdSubject:
     """The md flavour of one raw subject (values rounded to the file's 6 decimals)."""
     where = Path(source) if source else Path(raw.name)
+    if raw.mocap is None:
+        raise RecordingFormatError(
+            f"{where}: no optitrack_gt.csv; the md flavour needs mocap poses for the world "
+            "frame and the labels"
+        )
     if len(raw.mocap) < 3:
         raise RecordingFormatError(
             f"{where}: optitrack_gt.csv has {len(raw.mocap)} frames; "
