@@ -105,6 +105,8 @@ class Truth:
 
 def ground_truth(raw: RawSubject, md: MdSubject) -> Truth:
     """Mocap position, path length and velocity measurements on the md timeline."""
+    if raw.mocap is None:
+        raise PlutoError(f"{raw.name}: no optitrack_gt.csv; the navigation experiment needs mocap")
     t = md.inertial.t_s
     tm, pm = raw.mocap.t_s, raw.mocap.values[:, 3:]
     vel = labels.head_velocity(tm, pm)

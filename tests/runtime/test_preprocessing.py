@@ -44,8 +44,12 @@ def test_highpass_response_at_cutoff_is_minus_3db() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"sample_rate_hz": 0.5}, {"highpass_cutoff_hz": 0.0}, {"highpass_cutoff_hz": 200.0},
-     {"up_world": (0.0, 0.0, 2.0)}],
+    [
+        {"sample_rate_hz": 0.5},
+        {"highpass_cutoff_hz": 0.0},
+        {"highpass_cutoff_hz": 200.0},
+        {"up_world": (0.0, 0.0, 2.0)},
+    ],
 )
 def test_settings_are_validated(kwargs: dict[str, object]) -> None:
     with pytest.raises(ConfigError):

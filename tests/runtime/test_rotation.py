@@ -14,15 +14,18 @@ def test_rotvec_round_trip_and_matrix() -> None:
     q = rotation.from_rotvec(rv)
     np.testing.assert_allclose(rotation.to_rotvec(q), rv, atol=1e-12)
     v = rng.normal(size=(len(rv), 3))
-    np.testing.assert_allclose(rotation.rotate(q, v),
-                               np.einsum("nij,nj->ni", rotation.to_matrix(q), v), atol=1e-12)
+    np.testing.assert_allclose(
+        rotation.rotate(q, v), np.einsum("nij,nj->ni", rotation.to_matrix(q), v), atol=1e-12
+    )
 
 
 def test_euler_zyx_composition() -> None:
     yaw, pitch, roll = 0.3, -0.2, 0.1
     q = rotation.from_euler_zyx(np.array(yaw), np.array(pitch), np.array(roll))
-    ax = {k: rotation.from_axis_angle(np.eye(3)[k], np.array(a))
-          for k, a in ((2, yaw), (1, pitch), (0, roll))}
+    ax = {
+        k: rotation.from_axis_angle(np.eye(3)[k], np.array(a))
+        for k, a in ((2, yaw), (1, pitch), (0, roll))
+    }
     ref = rotation.multiply(rotation.multiply(ax[2], ax[1]), ax[0])
     np.testing.assert_allclose(q, ref, atol=1e-15)
 

@@ -1,0 +1,33 @@
+"""The paper's published numbers (IPIN 2021, Tables II–IV), to print beside ours.
+
+Transcribed from ``../shared/paper/pluto_ipin2021.tex``; measured by the
+authors on their real 4-subject dataset, never by this toolchain.
+"""
+
+from __future__ import annotations
+
+# Table "Motion Detection Metrics": accuracy, precision, recall, F1
+CLASSIFICATION: dict[str, tuple[float, float, float, float]] = {
+    "Otsu": (0.746, 0.758, 0.745, 0.752),
+    "Pluto": (0.874, 0.825, 0.960, 0.887),
+}
+
+# Table "Neural Networks Training and Inference": test accuracy
+TEST_ACCURACY: dict[str, float] = {"CNN": 0.723, "LSTM": 0.820, "TCN": 0.871, "Pluto": 0.869}
+
+# Table "Motion Detection Performance" [s]: start delay μ, σ; start FP interval μ, σ;
+# stop delay μ, σ; stop FP interval μ, σ
+TEMPORAL: dict[str, tuple[float, ...]] = {
+    "Otsu": (2.409, 2.324, 8.856, 12.013, 1.435, 1.205, 11.060, 10.829),
+    "CNN": (2.634, 17.182, 0.487, 0.890, 0.316, 0.568, 0.492, 0.881),
+    "LSTM": (0.292, 0.346, 0.188, 0.431, 0.252, 0.246, 0.188, 0.429),
+    "TCN": (1.893, 1.935, 2.125, 2.969, 1.071, 1.195, 2.160, 3.242),
+    "Pluto": (2.389, 2.128, 14.889, 18.425, 1.771, 1.427, 40.093, 48.488),
+}
+
+# Table "Relative Positioning Drift, %": mean, σ over 16 sequences
+DRIFT: dict[str, tuple[float, float]] = {
+    "KF, no STF": (2.52, 0.93),  # "if no STF KF = Pluto"
+    "Pluto, STF": (7.58, 7.28),
+    "KF, STF": (12.95, 15.07),
+}
