@@ -150,7 +150,7 @@ def markdown(r: Results) -> str:
         ]
         out.append("")
     out += ["## Tables", ""]
-    out += classification_table(r) + [""] + temporal_table(r) + [""] + drift_table(r) + [""]
+    out += [*classification_table(r), "", *temporal_table(r), "", *drift_table(r), ""]
     if r.figures:
         out += ["## Figures", ""]
         out += [f"![{name}]({rel})" for name, rel in r.figures.items()]
