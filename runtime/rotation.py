@@ -126,6 +126,21 @@ def angle_between(a: F64, b: F64) -> F64:
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
 
+def slerp_pair(q0: F64, q1: F64, u: F64) -> F64:
+    """Spherical-linear interpolation from ``q0 [..., 4]`` to ``q1`` by ``u [...]`` ∈ [0, 1]."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0.0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    sin_t = np.sin(theta)
+    near = sin_t < 1e-9
+    w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * theta) / np.where(near, 1.0, sin_t))
+    w1 = np.where(near, u, np.sin(u * theta) / np.where(near, 1.0, sin_t))
+    return normalize(w0 * q0 + w1 * q1)
+
+
 def slerp_at(t_key: F64, q_key: F64, t_query: F64) -> F64:
     """Spherical-linear interpolation of keyed quaternions onto query times.
 
@@ -138,14 +153,4 @@ def slerp_at(t_key: F64, q_key: F64, t_query: F64) -> F64:
     i = np.clip(np.searchsorted(t_key, tq, side="right") - 1, 0, len(t_key) - 2)
     span = t_key[i + 1] - t_key[i]
     u = ((tq - t_key[i]) / span)[..., None]
-    q0 = q_key[i]
-    q1 = q_key[i + 1]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_t = np.sin(theta)
-    near = sin_t < 1e-9
-    w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * theta) / np.where(near, 1.0, sin_t))
-    w1 = np.where(near, u, np.sin(u * theta) / np.where(near, 1.0, sin_t))
-    return normalize(w0 * q0 + w1 * q1)
+    return slerp_pair(q_key[i], q_key[i + 1], u[..., 0])

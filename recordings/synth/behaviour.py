@@ -25,6 +25,8 @@ GRID_HZ = 1000
 ROOM_HALF_M = 1.3  # keep the body within ±1.3 m of the room centre (3×3 m room)
 # gaze shifts per second, by activity (scaled by the subject's restlessness)
 GAZE_RATE = {
+    "rest": 0.6,
+    "handling": 0.6,
     "stand": 0.6,
     "walk": 0.3,
     "single_step": 0.4,
@@ -50,6 +52,8 @@ class BodyPlan:
     activity: NDArray[np.int8]  # [N] index into ACTIVITIES
     start_xy_m: F64  # [2] body position at t = 0
     start_yaw_rad: float
+    # headset off the head: (doff_start, rest_start, don_start, don_end) in s
+    off_head_s: list[tuple[float, float, float, float]]
 
     @property
     def n(self) -> int:
@@ -100,6 +104,7 @@ class _Planner:
             np.zeros(n, np.int8),
             self.pos.copy(),
             self.yaw,
+            [],
         )
         self.dt = 1.0 / GRID_HZ
 
@@ -285,8 +290,37 @@ def plan_body(rng: np.random.Generator, prof: SubjectProfile) -> BodyPlan:
     pl.stand()
     while pl.i < n:
         acts[int(rng.choice(len(acts), p=pick))]()
+    _off_head(rng, prof, pl.plan)
     _gaze(rng, prof, pl.plan)
     return pl.plan
+
+
+def _off_head(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> None:
+    """When the headset is not worn: on the desk after power-on, and during a break.
+
+    Every recording starts with the headset lying on a desk (up to 45 s, at
+    most 10 % of the recording) before the subject puts it on (2–3.5 s of
+    handling); recordings over 3 min have, with probability 0.6, a break in
+    middle: taken off, 30–60 s on the desk, put back on. The
+    person's own activities keep running underneath (nobody is tracked but
+    the headset).
+    """
+    dur = prof.duration_s
+    rest = min(float(rng.uniform(20.0, 45.0)), 0.10 * dur)
+    handle = float(rng.uniform(2.0, 3.5))
+    windows = [(0.0, 0.0, rest, rest + handle)]
+    if dur > 180.0 and rng.random() < 0.6:
+        t0 = float(rng.uniform(0.4, 0.6) * dur)
+        h1, h2 = (float(v) for v in rng.uniform(2.0, 3.5, 2))
+        off = float(rng.uniform(30.0, 60.0))
+        windows.append((t0, t0 + h1, t0 + h1 + off, t0 + h1 + off + h2))
+    codes = {"rest": ACTIVITIES.index("rest"), "handling": ACTIVITIES.index("handling")}
+    for doff, rest_s, don, end in windows:
+        g = lambda x: min(plan.n, round(x * GRID_HZ))  # noqa: E731
+        plan.activity[g(doff) : g(rest_s)] = codes["handling"]
+        plan.activity[g(rest_s) : g(don)] = codes["rest"]
+        plan.activity[g(don) : g(end)] = codes["handling"]
+    plan.off_head_s.extend(windows)
 
 
 def _gaze(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> None:

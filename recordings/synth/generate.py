@@ -8,7 +8,8 @@ files' values by the same code as ``pluto data md``.
 
 Truth side files, per subject, in ``truth/<split>/<subject>/``:
 ``truth.json`` (the subject profile, bias and field models, a per-0.5 °C bias
-table, anomaly intervals, the activity timeline) and ``imu_truth.npy`` (a
+table, anomaly intervals, the activity timeline, the off-head windows when the
+headset lies on a desk) and ``imu_truth.npy`` (a
 structured array at the IMU sample times: true orientation, position,
 velocity, temperature, gyro/accel bias, world field, field disturbance,
 activity code).
@@ -36,7 +37,7 @@ from pluto.recordings.synth.profile import (
 )
 
 F64 = NDArray[np.float64]
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 TRUTH_DTYPE = np.dtype(
     [
@@ -134,6 +135,7 @@ def generate_subject(
         "profile": prof.to_json(),
         "activities": list(ACTIVITIES),
         "activity_timeline": _intervals_by_code(t, truth["activity"]),
+        "off_head_s": [[round(v, 6) for v in w] for w in plan.off_head_s],
         "dropped_imu_samples": imu.times.dropped,
         "mount_q_head_imu": kinematics.mount_quaternion(prof).round(12).tolist(),
         "error_matrix": sensors.error_matrix(prof).round(12).tolist(),

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from pluto.recordings.synth.behaviour import GRID_HZ, BodyPlan, _lowpass_noise
+from pluto.recordings.synth.behaviour import GRID_HZ, BodyPlan, _lowpass_noise, min_jerk
 from pluto.recordings.synth.profile import SubjectProfile
 from pluto.runtime import rotation
 from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
@@ -46,6 +46,51 @@ def mount_quaternion(prof: SubjectProfile) -> F64:
     nominal = rotation.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.array(-np.pi / 2))
     err = rotation.from_rotvec(np.array(prof.mount_error_rad))
     return rotation.normalize(rotation.multiply(nominal, err))
+
+
+def body_rate(q: F64, dt_s: float) -> F64:
+    """Angular rate in the body frame, ``ω = 2 vec(q* ⊗ q̇)``, by central differences."""
+    dq = np.gradient(q, dt_s, axis=0)
+    return 2.0 * rotation.multiply(rotation.conjugate(q), dq)[:, 1:]
+
+
+def _take_off(
+    rng: np.random.Generator,
+    t: F64,
+    pos: F64,
+    q: F64,
+    window: tuple[float, float, float, float],
+    body_yaw: F64,
+) -> None:
+    """Put the headset on a table for a while: worn → table → worn, in place.
+
+    ``window = (doff_start, rest_start, don_start, don_end)``: minimum-jerk
+    blends between the worn pose and the table pose during the handling
+    intervals; on the table the pose is fixed (desk height 0.76 m, 0.35 m in
+    front of the person, upright with a few degrees of tilt).
+    """
+    doff, rest, don, end = window
+    k = int(np.clip(np.searchsorted(t, rest), 0, len(t) - 1))
+    yaw = float(body_yaw[k])
+    p_tab = pos[k] + 0.35 * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    p_tab[2] = 0.76
+    q_up = rotation.from_euler_zyx(np.array(0.0), np.array(-0.1), np.array(0.0))  # nose a bit down
+    q_tab = rotation.multiply(
+        rotation.multiply(q_up, rotation.from_rotvec(rng.normal(0, 0.05, 3))),
+        rotation.multiply(rotation.conjugate(q_up), q[k]),
+    )
+    q_tab = rotation.normalize(q_tab)
+    weight = np.zeros(len(t))
+    weight[(t >= rest) & (t < don)] = 1.0
+    if rest > doff:
+        sel = (t >= doff) & (t < rest)
+        weight[sel] = min_jerk((t[sel] - doff) / (rest - doff))
+    sel = (t >= don) & (t < end)
+    weight[sel] = 1.0 - min_jerk((t[sel] - don) / (end - don))
+    m = weight > 0
+    w = weight[m, None]
+    pos[m] = (1.0 - w) * pos[m] + w * p_tab
+    q[m] = rotation.slerp_pair(q[m], np.broadcast_to(q_tab, (int(m.sum()), 4)), w[:, 0])
 
 
 def imu_motion(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> ImuMotion:
@@ -76,21 +121,10 @@ def imu_motion(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -
     roll = plan.head_roll_rad - plan.lean_lat_m / TORSO_M
     q_world_head = rotation.from_euler_zyx(yaw, pitch, roll)
     pos = neck + rotation.rotate(q_world_head, np.array(prof.imu_offset_head_m))
-
-    # body rates of the Z-Y-X Euler sequence
-    dy, dp, dr = (np.gradient(a, dt) for a in (yaw, pitch, roll))
-    sp, cp = np.sin(pitch), np.cos(pitch)
-    sr, cr = np.sin(roll), np.cos(roll)
-    omega_head = np.column_stack(
-        [
-            dr - dy * sp,
-            dp * cr + dy * cp * sr,
-            -dp * sr + dy * cp * cr,
-        ]
-    )
-    q_head_imu = mount_quaternion(prof)
-    q_world_imu = rotation.normalize(rotation.multiply(q_world_head, q_head_imu))
-    omega_imu = rotation.rotate_inverse(q_head_imu, omega_head)
+    q_world_imu = rotation.normalize(rotation.multiply(q_world_head, mount_quaternion(prof)))
+    for window in plan.off_head_s:
+        _take_off(rng, t, pos, q_world_imu, window, body_yaw)
+    omega_imu = body_rate(q_world_imu, dt)
 
     vel = np.gradient(pos, dt, axis=0)
     acc = np.gradient(vel, dt, axis=0)

@@ -19,10 +19,11 @@ from pluto.runtime.errors import ConfigError
 
 DEG = np.pi / 180.0
 
-# Activities of the VR exploration model, in the order of their integer codes.
-ACTIVITIES = ("stand", "walk", "single_step", "shuffle", "turn", "lean")
-# Base mix (probability of picking each activity next); each subject's mix is
-# a Dirichlet draw around it.
+# Activities of the VR exploration model, in the order of their integer codes;
+# the last two are the headset lying on a table and being taken off / put on.
+ACTIVITIES = ("stand", "walk", "single_step", "shuffle", "turn", "lean", "rest", "handling")
+# Base mix of the first six (probability of picking each next); each
+# subject's mix is a Dirichlet draw around it.
 BASE_MIX = (0.23, 0.32, 0.15, 0.13, 0.11, 0.06)
 
 
