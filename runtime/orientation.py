@@ -15,7 +15,22 @@ and (optionally) magnetometer samples into ``q_world_imu`` (Hamilton
    signed angle ``θ`` to it is corrected by ``min(1, yaw_gain_per_s·dt)·θ``
    about world ẑ only. Skipped (``mag_rejected``) without a field, on a
    :class:`~pluto.runtime.magcal.MagnetometerMonitor` anomaly, or when the
-   horizontal field is below ``min_horizontal_field_ut``.
+   horizontal field is below ``min_horizontal_field_ut``. The field may come
+   at a lower rate than the IMU (``mag_ut=None`` in between): the correction
+   and the monitor use the time since the previous field sample.
+
+4. *Gyro bias* (Mahony et al. 2008's integral term, which LaValle's filter
+   lacks): the correction rotation applied in steps 2–3, taken into the IMU
+   frame, ``c``, drives the bias estimate ``b ← b − c / bias_time_constant_s``
+   (rad/s), subtracted from the gyro in step 1. A constant residual bias is
+   removed with that time constant (tilt axes always; the axis about the
+   vertical only while the magnetometer corrects yaw), without the headset
+   ever being still. The time constant grows from ``bias_start_time_constant_s``
+   with the time since initialisation (a fast first estimate of a raw
+   ±3 °/s bias, then averaging). Not learnt while initialising; ``|b|`` is limited to
+   ``max_bias_rad_s``. ``bias_time_constant_s = 0`` turns it off (use it
+   with an already calibrated gyro, e.g. the temperature table, as the
+   residual's estimate otherwise absorbs head-motion errors).
 
 *Initialisation*: the first valid sample (not integrated) sets the tilt from
 the accelerometer (shortest arc from ``â`` to ẑ). With a usable field the yaw makes its
@@ -58,7 +73,12 @@ class OrientationSettings:
     indoor field is noisier than gravity. The rejection threshold 0.5 m/s²
     keeps head accelerations beyond ~0.05 g out of the tilt correction. The
     first second runs both corrections at 10 /s to converge fast. ``max_dt_us``
-    50 ms = 25 samples at 500 Hz: longer gaps are clamped.
+    50 ms = 25 samples at 500 Hz: longer gaps are clamped. Bias time constant
+    60 s: long against the 1 s / 5 s correction loops (overdamped, the loops
+    do not ring) and against walking accelerations that leak into the tilt
+    reference, short against the warm-up (the bias moves ~0.002 °/s per s
+    early on: ~0.1 °/s lag, ~0.1° of tilt at gain 1 /s); the 10 °/s limit
+    is above the ±3 °/s of a low-cost gyro.
     """
 
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
@@ -69,6 +89,9 @@ class OrientationSettings:
     accel_rejection_m_s2: float = 0.5
     min_horizontal_field_ut: float = 2.0
     max_dt_us: int = 50_000
+    bias_time_constant_s: float = 60.0
+    bias_start_time_constant_s: float = 5.0
+    max_bias_rad_s: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
         gains = (self.tilt_gain_per_s, self.yaw_gain_per_s, self.init_gain_per_s)
@@ -80,6 +103,10 @@ class OrientationSettings:
             raise ConfigError("accel_rejection_m_s2: expected > 0; min_horizontal_field_ut >= 0")
         if not self.gravity_m_s2 > 0.0:
             raise ConfigError(f"gravity_m_s2={self.gravity_m_s2}: expected > 0")
+        if not (0.0 <= self.bias_time_constant_s <= 1e6 and self.max_bias_rad_s >= 0.0
+                and 0.0 < self.bias_start_time_constant_s):
+            raise ConfigError("bias_time_constant_s: expected 0..1e6 s; "
+                              "bias_start_time_constant_s > 0; max_bias_rad_s >= 0")
 
 
 DEFAULT_ORIENTATION_SETTINGS = OrientationSettings()
@@ -101,6 +128,7 @@ class OrientationStates:
     nonfinite_mag_count: int
     bad_dt_count: int
     clamped_dt_count: int
+    gyro_bias_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class OrientationFilter:
@@ -120,11 +148,14 @@ class OrientationFilter:
         self.settings = settings
         self.mag_monitor = mag_monitor
         self.q = [1.0, 0.0, 0.0, 0.0]
+        self.gyro_bias_rad_s = [0.0, 0.0, 0.0]
         self.reset()
 
     def reset(self) -> None:
-        """Forget the orientation and counters; the next valid sample initialises."""
+        """Forget the orientation, bias estimate and counters; the next valid sample
+        initialises."""
         self.q[:] = [1.0, 0.0, 0.0, 0.0]
+        self.gyro_bias_rad_s[:] = [0.0, 0.0, 0.0]
         self.initialised = False
         self.initialising = True
         self.accel_rejected = False
@@ -137,6 +168,7 @@ class OrientationFilter:
         self.bad_dt_count = 0
         self.clamped_dt_count = 0
         self._pending_us = 0
+        self._mag_us = 0
         self._since_init_us = 0
         self._ref: tuple[float, float] | None = None
         self._epoch = -1
@@ -169,12 +201,15 @@ class OrientationFilter:
             self._initialise(dt_us, ax, ay, az, mag_ut)
             return self.q
         dt = dt_us * 1e-6
-        if self.initialising:
+        if self._since_init_us < 1_000_000_000:
             self._since_init_us += dt_us
+        if self.initialising:
             self.initialising = self._since_init_us < s.init_duration_us
         tilt_gain = s.init_gain_per_s if self.initialising else s.tilt_gain_per_s
         yaw_gain = s.init_gain_per_s if self.initialising else s.yaw_gain_per_s
-        q = self.q
+        q, b = self.q, self.gyro_bias_rad_s
+        gx, gy, gz = gx - b[0], gy - b[1], gz - b[2]
+        cx = cy = cz = 0.0  # world-frame correction applied this step (rotation vector)
         w, x, y, z = q[0], q[1], q[2], q[3]
         # 1. gyro: q ⊗ [cos(θ/2), sin(θ/2) ω/|ω|], θ = |ω| dt
         rate = math.sqrt(gx * gx + gy * gy + gz * gz)
@@ -195,13 +230,16 @@ class OrientationFilter:
         if not self.accel_rejected and horiz > 0.0:
             beta = min(1.0, tilt_gain * dt) * self.tilt_error_rad
             sb = math.sin(0.5 * beta) / horiz
+            cx, cy = beta * awy / horiz, -beta * awx / horiz
             dw, dx, dy = math.cos(0.5 * beta), sb * awy, -sb * awx
             w, x, y, z = (dw * w - dx * x - dy * y, dw * x + dx * w + dy * z,
                           dw * y - dx * z + dy * w, dw * z + dx * y - dy * x)
-        # 3. yaw from the field
+        # 3. yaw from the field (the magnetometer is slower than the IMU: its own dt)
+        self._mag_us += dt_us
         if mag_ut is not None:
+            mag_dt_us, self._mag_us = self._mag_us, 0
             up = (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
-            field = self._usable_field(dt_us, mag_ut, up)
+            field = self._usable_field(mag_dt_us, mag_ut, up)
             if field is not None:
                 hx, hy = self._horizontal(w, x, y, z, field)
                 nh = math.sqrt(hx * hx + hy * hy)
@@ -212,13 +250,29 @@ class OrientationFilter:
                 else:
                     rx, ry = self._ref
                     self.yaw_error_rad = math.atan2(hx * ry - hy * rx, hx * rx + hy * ry)
-                    beta = min(1.0, yaw_gain * dt) * self.yaw_error_rad
+                    beta = min(1.0, yaw_gain * mag_dt_us * 1e-6) * self.yaw_error_rad
+                    cz = beta
                     dw, dz = math.cos(0.5 * beta), math.sin(0.5 * beta)
                     w, x, y, z = dw * w - dz * z, dw * x - dz * y, dw * y + dz * x, dw * z + dz * w
         else:
             self.mag_rejected = True
         n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        q[0], q[1], q[2], q[3] = w * n, x * n, y * n, z * n
+        w, x, y, z = w * n, x * n, y * n, z * n
+        q[0], q[1], q[2], q[3] = w, x, y, z
+        tau = s.bias_time_constant_s
+        if tau > 0.0 and not self.initialising and (cx != 0.0 or cz != 0.0):
+            # 4. bias: c into the IMU frame (rotate by q⁻¹), b ← b − c/τ
+            tx, ty, tz = 2.0 * (z * cy - y * cz), 2.0 * (x * cz - z * cx), 2.0 * (y * cx - x * cy)
+            since = self._since_init_us * 1e-6
+            tau = tau if since > tau else since if since > s.bias_start_time_constant_s else (
+                s.bias_start_time_constant_s)
+            k, lim = 1.0 / tau, s.max_bias_rad_s
+            b0 = b[0] - k * (cx + w * tx - (y * tz - z * ty))
+            b1 = b[1] - k * (cy + w * ty - (z * tx - x * tz))
+            b2 = b[2] - k * (cz + w * tz - (x * ty - y * tx))
+            b[0] = lim if b0 > lim else -lim if b0 < -lim else b0
+            b[1] = lim if b1 > lim else -lim if b1 < -lim else b1
+            b[2] = lim if b2 > lim else -lim if b2 < -lim else b2
         return q
 
     def _usable_field(
@@ -286,11 +340,12 @@ class OrientationFilter:
     def internal_states(self) -> OrientationStates:
         """Snapshot of the estimate, flags, last errors and counters (allocates)."""
         w, x, y, z = self.q
+        b = self.gyro_bias_rad_s
         return OrientationStates(
             (w, x, y, z), self.gravity_imu_m_s2(), self.initialising, self.accel_rejected,
             self.mag_rejected, self.mag_anomaly, self.tilt_error_rad, self.yaw_error_rad,
             self.nonfinite_count, self.nonfinite_mag_count, self.bad_dt_count,
-            self.clamped_dt_count,
+            self.clamped_dt_count, (b[0], b[1], b[2]),
         )
 
     def run(

@@ -41,8 +41,13 @@ def gyro_state(c: cal.TemperatureCalibrator, t_c: float) -> int:
     return c.gyro_bins.state[round((t_c - c.settings.temperature_min_c) / c.settings.bin_width_c)]
 
 
-def feed(c: cal.TemperatureCalibrator, t_c: float, gyro: list[list[float]],
-         accel: list[list[float]], gravity: list[float] | None) -> None:
+def feed(
+    c: cal.TemperatureCalibrator,
+    t_c: float,
+    gyro: list[list[float]],
+    accel: list[list[float]],
+    gravity: list[float] | None,
+) -> None:
     for g, a in zip(gyro, accel, strict=True):
         c.accumulate(t_c, g, a, gravity)
 

@@ -64,8 +64,11 @@ def test_protocol_conformance(name: str) -> None:
 
 
 def test_unknown_detector_has_a_clear_message() -> None:
-    with pytest.raises(ConfigError, match=r"unknown detector 'tcn9'; registered detectors: "
-                       r".*oracle.*otsu"):
+    with pytest.raises(
+        ConfigError,
+        match=r"unknown detector 'tcn9'; registered detectors: "
+        r".*oracle.*otsu",
+    ):
         create("tcn9")
 
 
@@ -115,7 +118,13 @@ def test_oracle_replays_labels_by_time() -> None:
     zero = (0.0, 0.0, 0.0)
     assert oracle.state == 1  # starts at the first label
     assert [oracle.step(t, zero) for t in (0, 1000, 1999, 2000, 4999, 5000, 99999)] == [
-        1, 1, 1, 0, 0, 1, 1,
+        1,
+        1,
+        1,
+        0,
+        0,
+        1,
+        1,
     ]
     assert oracle.step(1500, zero) == 1  # time going back looks the label up again
     assert oracle.step(3000, zero) == 0

@@ -101,7 +101,9 @@ def reference_calibration() -> magcal.MagCalibration:
 
 
 def run_monitor(
-    monitor: magcal.MagnetometerMonitor, q: np.ndarray, disturbance_ut: np.ndarray,
+    monitor: magcal.MagnetometerMonitor,
+    q: np.ndarray,
+    disturbance_ut: np.ndarray,
     rng: np.random.Generator,
 ) -> dict[str, np.ndarray]:
     """Step the monitor over ``q [N, 4]`` with a world-frame disturbance ``[N, 3]``."""
@@ -126,7 +128,7 @@ def test_anomaly_flags_a_20ut_disturbance_and_not_clean_data() -> None:
     monitor = magcal.MagnetometerMonitor(calibration=reference_calibration())
     log = run_monitor(monitor, q, dist, rng)
     clean = np.ones(n, dtype=bool)
-    clean[1000:1300 + RATE_HZ] = clean[2000:2300 + RATE_HZ] = False  # + clearing time
+    clean[1000 : 1300 + RATE_HZ] = clean[2000 : 2300 + RATE_HZ] = False  # + clearing time
     assert not log["anomaly"][clean].any()
     assert log["anomaly"][1000:1300].mean() > 0.95 and log["anomaly"][2000:2300].all()
     assert log["anomaly"][1002] and log["anomaly"][2000]  # flagged at once
@@ -149,7 +151,7 @@ def test_persistent_anomaly_triggers_recalibration() -> None:
     q = head_motion(25.0)
     d_world = np.array([12.0, 16.0, 0.0])  # 20 µT, present from 2 s on
     dist = np.zeros((len(q), 3))
-    dist[2 * RATE_HZ:] = d_world
+    dist[2 * RATE_HZ :] = d_world
     monitor = magcal.MagnetometerMonitor(settings, reference_calibration())
     epoch = monitor.epoch
     log = run_monitor(monitor, q, dist, rng)

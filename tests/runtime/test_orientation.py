@@ -32,8 +32,11 @@ def heading_error_rad(q_est: np.ndarray, q_true: np.ndarray) -> np.ndarray:
 
 
 def rotating_head(
-    seconds: float, rng: np.random.Generator, gyro_bias_rad_s: np.ndarray,
-    axis_world: np.ndarray = UP, rate_rad_s: float = math.radians(30.0),
+    seconds: float,
+    rng: np.random.Generator,
+    gyro_bias_rad_s: np.ndarray,
+    axis_world: np.ndarray = UP,
+    rate_rad_s: float = math.radians(30.0),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A tilted head turning at a constant rate about a fixed world axis.
 
@@ -52,15 +55,17 @@ def rotating_head(
 def test_static_converges_to_the_true_tilt() -> None:
     rng = np.random.default_rng(20)
     n = 10 * RATE_HZ
-    q_true = rotation.from_euler_zyx(np.array(0.4), np.array(math.radians(-10.0)),
-                                     np.array(math.radians(20.0)))
+    q_true = rotation.from_euler_zyx(
+        np.array(0.4), np.array(math.radians(-10.0)), np.array(math.radians(20.0))
+    )
     accel = rotation.rotate_inverse(q_true, G * UP) + 0.03 * rng.standard_normal((n, 3))
     gyro = math.radians(0.15) * rng.standard_normal((n, 3))
     f = orientation.OrientationFilter()
     f.step(DT_US, gyro[0].tolist(), accel[0].tolist())
     assert tilt_error_rad(np.asarray(f.q), q_true) < math.radians(1.0)  # initialised from accel
-    f.q[:] = rotation.multiply(rotation.from_axis_angle(np.array([1.0, 0, 0]),
-                                                        np.array(math.radians(10.0))), f.q)
+    f.q[:] = rotation.multiply(
+        rotation.from_axis_angle(np.array([1.0, 0, 0]), np.array(math.radians(10.0))), f.q
+    )
     out = f.run(np.full(n, DT_US), gyro, accel)
     assert tilt_error_rad(out[-1], q_true) < math.radians(0.2)
     assert not f.initialising and not f.accel_rejected

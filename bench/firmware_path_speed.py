@@ -1,0 +1,146 @@
+"""Per-sample cost of the firmware's 500 Hz path (issue 3, acceptance 4).
+
+Streams the test subject of the default set (≥ 100 000 samples; all of them)
+one sample at a time through calibration apply (:meth:`BiasTable.apply`,
+with calibrated gyro and accel bins) → :meth:`OrientationFilter.step` (with
+the 100 Hz field through a :class:`MagnetometerMonitor`) →
+:meth:`Preprocessor.step` → :meth:`NavigationFilter.predict`, and times
+every sample with ``perf_counter_ns`` (the timer's own cost, ~0.1 µs, is
+included). Prints the median and p99 µs/sample, the real-time factor at
+500 Hz (2000 µs / median) and the ratio to a numpy-matrix textbook version
+of the same path (``np.array`` and ``@`` per sample: bias and correction
+matrix, rotation matrix with Rodrigues' gyro step and tilt/yaw corrections,
+world acceleration, biquad, ``F P Fᵀ + G q Gᵀ`` per axis) run in the same
+process on the same samples. Goal: median ≤ 25 µs (≥ 80× real time).
+
+    .venv/bin/python bench/firmware_path_speed.py [--data DIR] [--samples N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import truth_common as tc
+
+from pluto.runtime import magcal
+from pluto.runtime.calibration import BiasTable
+from pluto.runtime.kalman import NavigationFilter
+from pluto.runtime.orientation import OrientationFilter
+from pluto.runtime.preprocessing import Preprocessor, highpass_coefficients
+
+F64 = tc.F64
+G = 9.80665
+
+
+def ours(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
+    """Per-sample ns of the runtime path."""
+    table = BiasTable()
+    table.gyro.calibrated[60:100] = table.accel.calibrated[60:100] = True
+    table.gyro.bias[60:100] = 0.03
+    table.accel.bias[60:100] = 0.3
+    table.gyro.rebuild()
+    table.accel.rebuild()
+    f = OrientationFilter(mag_monitor=magcal.MagnetometerMonitor(calibration=cal))
+    pre, nav = Preprocessor(), NavigationFilter()
+    temp, gyro, accel = (sub.temperature_c[:n].tolist(), sub.gyro_rad_s[:n].tolist(),
+                         sub.accel_m_s2[:n].tolist())
+    mag = [m if math.isfinite(m[0]) else None for m in sub.mag_ut[:n].tolist()]
+    dts = sub.dt_us[:n].tolist()
+    out = np.empty(n, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for i in range(n):
+        t0 = clock()
+        g, a = table.apply(temp[i], gyro[i], accel[i])
+        q = f.step(dts[i], g, a, mag[i])
+        lin = pre.step(q, a)
+        nav.predict(lin, dts[i])
+        out[i] = clock() - t0
+    return out
+
+
+def textbook(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
+    """Per-sample ns of the same path written with small numpy arrays and ``@``."""
+    bias_g, bias_a = np.full(3, 0.03), np.full(3, 0.3)
+    m_g = m_a = np.eye(3)
+    hard, soft = np.array(cal.hard_iron_ut), np.array(cal.soft_iron).reshape(3, 3)
+    r = np.eye(3)
+    ref = None
+    b, a_ = highpass_coefficients(Preprocessor().settings)
+    z1, z2 = np.zeros(3), np.zeros(3)
+    x = np.zeros((3, 2))
+    p = np.tile(np.eye(2), (3, 1, 1)) * 1e-2
+    up = np.array([0.0, 0.0, 1.0])
+    out = np.empty(n, dtype=np.int64)
+    clock = time.perf_counter_ns
+    for i in range(n):
+        t0 = clock()
+        dt = sub.dt_us[i] * 1e-6
+        w = m_g @ (np.array(sub.gyro_rad_s[i]) - bias_g)
+        acc = m_a @ (np.array(sub.accel_m_s2[i]) - bias_a)
+        th = np.linalg.norm(w) * dt
+        k = w / (np.linalg.norm(w) + 1e-12)
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        r = r @ (np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * kx @ kx)
+        aw = r @ acc
+        axis = np.cross(aw, up)
+        s = np.linalg.norm(axis)
+        if s > 0 and abs(np.linalg.norm(acc) - G) < 0.5:
+            ang = dt * math.atan2(s, aw[2])
+            kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]],
+                           [-axis[1], axis[0], 0]]) / s
+            r = (np.eye(3) + math.sin(ang) * kx + (1 - math.cos(ang)) * kx @ kx) @ r
+        if math.isfinite(sub.mag_ut[i, 0]):
+            h = r @ (soft @ (np.array(sub.mag_ut[i]) - hard))
+            if ref is None:
+                ref = h[:2] / np.linalg.norm(h[:2])
+            psi = 0.2 * 0.01 * math.atan2(h[0] * ref[1] - h[1] * ref[0], h @ np.append(ref, 0))
+            c, sn = math.cos(psi), math.sin(psi)
+            r = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]]) @ r
+        u, _, vt = np.linalg.svd(r)
+        r = u @ vt
+        lin = r @ acc - G * up
+        y = b[0] * lin + z1
+        z1 = b[1] * lin - a_[1] * y + z2
+        z2 = b[2] * lin - a_[2] * y
+        f = np.array([[1.0, dt], [0.0, 1.0]])
+        g = np.array([[0.5 * dt * dt], [dt]])
+        for ax in range(3):
+            x[ax] = f @ x[ax] + (g * y[ax]).ravel()
+            p[ax] = f @ p[ax] @ f.T + g @ g.T * 1e-2
+        out[i] = clock() - t0
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
+    ap.add_argument("--samples", type=int, default=0, help="0: all of the test subject")
+    args = ap.parse_args()
+    root = tc.dataset_root(args.data)
+    sub = tc.load_subject(root, tc.test_subject(root))
+    n = len(sub.t_us) if args.samples <= 0 else min(args.samples, len(sub.t_us))
+    if n < 100_000:
+        print(f"warning: only {n} samples (< 100 000)")
+    first = np.isfinite(sub.mag_ut[:, 0]) & (sub.t_us - sub.t_us[0] < 60_000_000)
+    cal = magcal.fit_hard_iron(sub.mag_ut[first], np.eye(3),
+                               settings=magcal.MagCalSettings(reference_field_ut=52.0))
+    a = ours(sub, n, cal)
+    base = textbook(sub, n, cal)
+    med, p99 = float(np.median(a)) / 1e3, float(np.percentile(a, 99)) / 1e3
+    bmed = float(np.median(base)) / 1e3
+    print(f"samples: {n} ({sub.name}, 500 Hz)")
+    print(f"runtime path (calibration apply + orientation with mag + preprocessing + "
+          f"Kalman predict): median {med:.2f} µs/sample, p99 {p99:.2f} µs")
+    print(f"real-time factor at 500 Hz: {2000.0 / med:.0f}×")
+    print(f"numpy-matrix textbook path: median {bmed:.2f} µs/sample; ours is "
+          f"{bmed / med:.1f}× faster")
+    print(f"{'MET   ' if med <= 25.0 else 'MISSED'} median ≤ 25 µs/sample (≥ 80× real time)")
+
+
+if __name__ == "__main__":
+    main()

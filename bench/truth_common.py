@@ -1,0 +1,158 @@
+"""Shared helpers of the issue-3 benches that score runtime/ against synthetic truth.
+
+Loads one subject of a synthetic dataset root (raw files + truth side files)
+as per-IMU-sample streams the firmware sees, and scores orientation
+estimates. Not a bench itself; the scripts next to it import it.
+
+Streams (``Subject``): ``t_us [N]`` (event time, integer µs), ``dt_us [N]``
+(``dt_us[0]`` = the nominal period), raw ``gyro_rad_s``/``accel_m_s2 [N, 3]``,
+``mag_ut [N, 3]`` (NaN where the magnetometer, at a fifth of the IMU rate,
+gave no reading), ``temperature_c [N]`` (the last reported value, held: the
+sensor reports at 10 Hz), and ``truth`` (the structured ``imu_truth.npy``).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.recordings.dataset import read_raw_subject
+from pluto.recordings.synth.generate import write_dataset
+from pluto.recordings.synth.profile import SynthSettings
+from pluto.runtime import rotation
+
+F64 = NDArray[np.float64]
+UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Subject:
+    """One subject's firmware-side streams and its truth (module docstring)."""
+
+    name: str
+    t_us: NDArray[np.int64]
+    dt_us: NDArray[np.int64]
+    gyro_rad_s: F64
+    accel_m_s2: F64
+    mag_ut: F64
+    temperature_c: F64
+    truth: NDArray[Any]
+    summary: dict[str, Any]
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_us[-1] - self.t_us[0]) * 1e-6
+
+
+def dataset_root(data: Path | None) -> Path:
+    """``data`` if given, else the default synthetic set generated into a temp folder."""
+    if data is not None:
+        return data
+    root = Path(tempfile.mkdtemp()) / "default"
+    print(f"generating the default synthetic set into {root} (~20 s) ...", flush=True)
+    return Path(write_dataset(root, SynthSettings(), progress=False))
+
+
+def subject_folders(root: Path) -> dict[str, tuple[str, Path]]:
+    """``name -> (split, truth folder)`` of every subject with truth."""
+    return {p.name: (p.parent.name, p) for p in sorted((root / "truth").glob("*/*"))}
+
+
+def largest_train_subject(root: Path) -> str:
+    """Name of the training subject with the most IMU samples."""
+    meta = json.loads((root / "synth.json").read_text())
+    train = [s for s in meta["subjects"] if s["split"] == "train"]
+    return str(max(train, key=lambda s: s["duration_s"])["name"])
+
+
+def test_subject(root: Path) -> str:
+    """Name of the (first) held-out test subject."""
+    return sorted(p.name for p in (root / "truth" / "test").iterdir())[0]
+
+
+def load_subject(root: Path, name: str) -> Subject:
+    """Read ``raw/<split>/<name>`` and ``truth/<split>/<name>`` into :class:`Subject`."""
+    split, tdir = subject_folders(root)[name]
+    raw = read_raw_subject(root / "raw" / split / name)
+    t_s = raw.accel_m_s2.t_s
+    t_us = np.rint(t_s * 1e6).astype(np.int64)
+    dt_us = np.diff(t_us, prepend=t_us[0] - 2000)
+    mag = np.full((len(t_s), 3), np.nan)
+    at = np.searchsorted(t_s, raw.mag_ut.t_s)
+    mag[at] = raw.mag_ut.values
+    temp_t = raw.temperature_c.t_s
+    k = np.clip(np.searchsorted(temp_t, t_s, side="right") - 1, 0, len(temp_t) - 1)
+    temperature = raw.temperature_c.values[k, 0]
+    truth = np.load(tdir / "imu_truth.npy")
+    summary = json.loads((tdir / "truth.json").read_text())
+    if len(truth) != len(t_s) or np.abs(truth["t_s"] - t_s).max() > 1e-6:
+        raise ValueError(f"{name}: truth and raw IMU sample times differ")
+    return Subject(name, t_us, dt_us, raw.gyro_rad_s.values, raw.accel_m_s2.values, mag,
+                   temperature, truth, summary)
+
+
+def tilt_error_deg(q_est: F64, q_true: F64) -> F64:
+    """Angle between estimated and true up directions in the IMU frame ``[N]`` °."""
+    a = rotation.rotate_inverse(q_est, UP)
+    b = rotation.rotate_inverse(q_true, UP)
+    return np.asarray(np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))),
+                      dtype=np.float64)
+
+
+def yaw_error_deg(q_est: F64, q_true: F64) -> F64:
+    """Unwrapped yaw ``[N]`` ° of the world-frame error ``q_est ⊗ q_true⁻¹`` (its twist
+    about world z: the part a tilt-correct filter can get wrong about the vertical)."""
+    e = rotation.multiply(q_est, rotation.conjugate(q_true))
+    return np.asarray(np.degrees(np.unwrap(2.0 * np.arctan2(e[:, 3], e[:, 0]))),
+                      dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class OrientationScore:
+    """Tilt RMS and yaw drift of one run, after ``settle_s``."""
+
+    tilt_rms_deg: float
+    tilt_p99_deg: float
+    yaw_drift_deg_h: float
+    yaw_offset_deg: float
+    yaw_excursion_deg: float
+
+
+def score_orientation(t_us: NDArray[np.int64], q_est: F64, q_true: F64,
+                      settle_s: float = 10.0) -> OrientationScore:
+    """Scores after the first ``settle_s`` (the filters' start-up).
+
+    *Yaw drift*: the yaw error ``e(t)`` (:func:`yaw_error_deg`) minus its value
+    averaged over the first second after ``settle_s`` (each filter's own
+    initial yaw alignment: ours and Fusion's reference directions differ from
+    the truth's world x), then the least-squares slope of a line through it
+    over the rest of the run, in °/h. ``yaw_excursion_deg`` is the largest
+    ``|e − e₀|``, the bounded error a slope does not show.
+    """
+    t = (t_us - t_us[0]) * 1e-6
+    keep = t >= settle_s
+    tilt = tilt_error_deg(q_est[keep], q_true[keep])
+    yaw = yaw_error_deg(q_est, q_true)[keep]
+    tk = t[keep]
+    e0 = float(np.mean(yaw[tk < settle_s + 1.0]))
+    e = yaw - e0
+    slope = float(np.polyfit(tk, e, 1)[0]) * 3600.0
+    return OrientationScore(float(np.sqrt(np.mean(tilt**2))), float(np.percentile(tilt, 99)),
+                            slope, e0, float(np.abs(e).max()))
+
+
+def quiet_up_imu(accel_m_s2: F64, gravity_m_s2: float = 9.80665,
+                 tolerance_m_s2: float = 0.3) -> F64:
+    """Unit up ``[N, 3]`` in the IMU frame from the accelerometer, NaN where
+    ``|‖a‖ − g|`` exceeds ``tolerance_m_s2`` (the head accelerates)."""
+    a = np.asarray(accel_m_s2, dtype=np.float64)
+    n = np.linalg.norm(a, axis=1)
+    up = a / n[:, None]
+    up[np.abs(n - gravity_m_s2) > tolerance_m_s2] = np.nan
+    return np.asarray(up, dtype=np.float64)

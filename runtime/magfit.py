@@ -1,0 +1,267 @@
+"""Magnetometer hard/soft-iron model, settings and fits (what the monitor recalibrates with).
+
+Owns :class:`MagCalSettings`, the calibration record :class:`MagCalibration`,
+the ellipsoid fit :func:`fit_ellipsoid` and the hard-iron refit
+:func:`fit_hard_iron` (:mod:`pluto.runtime.magcal` re-exports them all and
+owns the per-sample monitor; the model is described there).
+
+*Known field strength.* On a cap of directions (a worn headset: the field is
+72° from the horizontal and the head pitches ±30°) the sphere's centre along
+the cap's axis trades off against its radius, so a free-radius sphere fit
+puts the hard iron several µT off along the IMU's vertical axis (on the
+default synthetic set: 2–9 µT, 3–4° of heading error). Given the site's
+field strength (a geomagnetic model's value for the location, e.g. WMM; the
+``reference_field_ut`` setting), :func:`fit_hard_iron` fixes the radius and
+solves for the centre alone by Gauss–Newton with Huber weights, which pins
+that axis (≈1° of heading on the same data, the floor of an identity soft iron).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.runtime.errors import ConfigError, PlutoError
+
+F64 = NDArray[np.float64]
+
+class MagCalibrationError(PlutoError):  # type: ignore[misc]  # (mypy sees pluto.* as Any)
+    """The magnetometer samples cannot give a trustworthy ellipsoid fit."""
+
+
+@dataclass(frozen=True)
+class MagCalSettings:
+    """Fit acceptance, anomaly tolerances and recalibration timing (integer µs).
+
+    ``min_thickness`` is √(smallest / largest eigenvalue) of the samples'
+    covariance: 1 for a full sphere, 0 for a plane. ``max_residual_ut`` bounds
+    the RMS of ``‖m‖ − B`` over the fit samples. A 20 µT disturbance changes
+    ``‖m‖`` by up to 20 µT or the dip by up to ~22° (52 µT field), so the
+    tolerances (6 µT, 5°) catch it while clean noise (~0.5 µT, a degree of
+    tilt error) stays inside.
+    """
+
+    min_samples: int = 60
+    min_thickness: float = 0.15
+    max_null_ratio: float = 0.1
+    max_residual_ut: float = 3.0
+    min_field_ut: float = 10.0
+    max_field_ut: float = 200.0
+    field_tolerance_ut: float = 6.0
+    dip_tolerance_rad: float = math.radians(5.0)
+    anomaly_clear_us: int = 200_000
+    recalibrate_after_us: int = 10_000_000
+    collect_interval_us: int = 20_000
+    buffer_samples: int = 400
+    retry_interval_us: int = 1_000_000
+    dip_learn_samples: int = 100
+    recalibration_model: Literal["hard_iron", "full"] = "hard_iron"
+    auto_fit: bool = True
+    reference_field_ut: float | None = None
+
+    def __post_init__(self) -> None:
+        times = (self.anomaly_clear_us, self.recalibrate_after_us, self.collect_interval_us,
+                 self.retry_interval_us)
+        checks = {
+            "10 <= min_samples <= buffer_samples (9 unknowns in the fit)":
+                10 <= self.min_samples <= self.buffer_samples,
+            "0 < min_thickness <= 1, 0 < max_null_ratio < 1, max_residual_ut > 0":
+                0.0 < self.min_thickness <= 1.0 and 0.0 < self.max_null_ratio < 1.0
+                and self.max_residual_ut > 0.0,
+            "0 < min_field_ut < max_field_ut": 0.0 < self.min_field_ut < self.max_field_ut,
+            "field_tolerance_ut > 0, dip_tolerance_rad > 0":
+                self.field_tolerance_ut > 0.0 and self.dip_tolerance_rad > 0.0,
+            "the *_us durations and dip_learn_samples > 0":
+                min(times) > 0 and self.dip_learn_samples > 0,
+            "recalibration_model in ('hard_iron', 'full')":
+                self.recalibration_model in ("hard_iron", "full"),
+            "reference_field_ut None or within min_field_ut..max_field_ut":
+                self.reference_field_ut is None
+                or self.min_field_ut <= self.reference_field_ut <= self.max_field_ut,
+        }
+        for expected, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"magnetometer settings {self}: expected {expected}")
+
+
+DEFAULT_MAGCAL_SETTINGS = MagCalSettings()
+
+
+@dataclass(frozen=True)
+class MagCalibration:
+    """A fitted calibration: ``m = soft_iron · (raw − hard_iron_ut)``, ``‖m‖ ≈ field_ut``.
+
+    ``soft_iron`` is the symmetric correction ``W⁻¹`` (row-major, det 1);
+    ``dip_rad`` the reference inclination or None when unknown (learnt online);
+    ``residual_ut`` the fit's RMS magnitude residual.
+    """
+
+    hard_iron_ut: tuple[float, float, float]
+    soft_iron: tuple[float, float, float, float, float, float, float, float, float]
+    field_ut: float
+    dip_rad: float | None = None
+    residual_ut: float = 0.0
+
+    def apply(self, mag_ut: F64) -> F64:
+        """Calibrate raw readings ``[N, 3]`` (or ``[3]``) µT."""
+        w = np.asarray(self.soft_iron).reshape(3, 3)
+        out = (np.asarray(mag_ut, dtype=np.float64) - np.asarray(self.hard_iron_ut)) @ w.T
+        return np.asarray(out, dtype=np.float64)
+
+
+def dip_angles_rad(mag_ut: F64, up_imu: F64) -> F64:
+    """Inclination below the horizontal ``[N]`` rad of fields ``[N, 3]`` given up ``[N, 3]``."""
+    m = np.asarray(mag_ut, dtype=np.float64)
+    u = np.asarray(up_imu, dtype=np.float64)
+    s = -np.sum(m * u, axis=-1) / (np.linalg.norm(m, axis=-1) * np.linalg.norm(u, axis=-1))
+    return np.asarray(np.arcsin(np.clip(s, -1.0, 1.0)), dtype=np.float64)
+
+
+def _checked_samples(x_in: F64, settings: MagCalSettings) -> tuple[F64, F64, float]:
+    """Samples ``[N, 3]``, their mean ``[3]`` and RMS spread; raises on too few/planar."""
+    x = np.asarray(x_in, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3 or len(x) < settings.min_samples:
+        raise MagCalibrationError(
+            f"magnetometer fit got samples of shape {x.shape}: expected [N >= "
+            f"{settings.min_samples}, 3]; collect more while rotating the headset"
+        )
+    if not np.all(np.isfinite(x)):
+        raise MagCalibrationError("magnetometer fit: samples contain NaN or inf")
+    mu = x.mean(axis=0)
+    eig = np.linalg.eigvalsh(np.cov((x - mu).T))
+    thickness = math.sqrt(max(eig[0], 0.0) / eig[-1]) if eig[-1] > 0.0 else 0.0
+    if thickness < settings.min_thickness:
+        raise MagCalibrationError(
+            f"magnetometer fit: samples are planar (thickness {thickness:.3f} < "
+            f"{settings.min_thickness}); rotate the headset about more than one axis"
+        )
+    return x, mu, math.sqrt(float(eig.sum()) / 3.0)
+
+
+def _finish(x: F64, up_imu: F64 | None, hard: F64, soft: F64, field: float,
+            settings: MagCalSettings) -> MagCalibration:
+    """Check field range and residual, derive the dip reference, build the record."""
+    if not settings.min_field_ut <= field <= settings.max_field_ut:
+        raise MagCalibrationError(
+            f"magnetometer fit: field {field:.1f} µT outside {settings.min_field_ut}.."
+            f"{settings.max_field_ut} µT"
+        )
+    cal = (x - hard) @ soft.T
+    residual = float(np.sqrt(np.mean((np.linalg.norm(cal, axis=1) - field) ** 2)))
+    if residual > settings.max_residual_ut:
+        raise MagCalibrationError(
+            f"magnetometer fit: residual {residual:.2f} µT > {settings.max_residual_ut} µT "
+            "(field not constant during collection?)"
+        )
+    dip: float | None = None
+    if up_imu is not None:
+        dips = dip_angles_rad(cal, np.asarray(up_imu, dtype=np.float64))
+        dips = dips[np.isfinite(dips)]
+        dip = float(np.median(dips)) if len(dips) else None
+    h3 = (float(hard[0]), float(hard[1]), float(hard[2]))
+    s9 = tuple(float(v) for v in soft.ravel())
+    return MagCalibration(h3, s9, float(field), dip, residual)  # type: ignore[arg-type]
+
+
+def fit_ellipsoid(
+    mag_ut: F64, up_imu: F64 | None = None, settings: MagCalSettings = DEFAULT_MAGCAL_SETTINGS
+) -> MagCalibration:
+    """Full hard + soft-iron calibration (9 parameters) from raw samples ``[N, 3]`` µT.
+
+    ``up_imu [N, 3]`` (unit up in the IMU frame per sample, rows may be NaN)
+    gives the dip reference as the median dip. Needs wide coverage (a
+    calibration dance); on a cap of directions, e.g. a level head looking
+    around under a steep field, the quadric is ill-conditioned: the fit is
+    refused when the two smallest singular values of the design are closer
+    than ``max_null_ratio``. Raises :class:`MagCalibrationError` on too few
+    samples, non-finite values, planar or ill-conditioned coverage, a
+    non-ellipsoid quadric, a field outside ``min_field_ut..max_field_ut`` or a
+    residual above ``max_residual_ut``.
+    """
+    x, mu, sigma = _checked_samples(mag_ut, settings)
+    p = (x - mu) / sigma
+    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
+    design = np.stack([px * px, py * py, pz * pz, 2 * py * pz, 2 * px * pz, 2 * px * py,
+                       2 * px, 2 * py, 2 * pz, np.ones_like(px)], axis=1)
+    _, sv, vt = np.linalg.svd(design, full_matrices=False)
+    if sv[-1] > settings.max_null_ratio * sv[-2]:
+        raise MagCalibrationError(
+            f"ellipsoid fit: ill-conditioned (singular value ratio {sv[-1] / sv[-2]:.3f} > "
+            f"{settings.max_null_ratio}); rotate the headset through more directions"
+        )
+    a, b, c, f, g, h, pp, qq, rr, d = vt[-1]
+    quad = np.array([[a, h, g], [h, b, f], [g, f, c]])
+    lin = np.array([pp, qq, rr])
+    try:
+        centre = -np.linalg.solve(quad, lin)
+    except np.linalg.LinAlgError as err:
+        raise MagCalibrationError("ellipsoid fit: singular quadric (degenerate samples)") from err
+    k = float(centre @ quad @ centre - d)
+    shape = quad / k if k != 0.0 else quad * np.nan
+    lam, vec = np.linalg.eigh(shape)
+    if not np.all(np.isfinite(lam)) or lam[0] <= 0.0:
+        raise MagCalibrationError("ellipsoid fit: the fitted quadric is not an ellipsoid")
+    det = float(np.prod(lam))
+    soft = (vec * np.sqrt(lam / det ** (1.0 / 3.0))) @ vec.T
+    field = det ** (-1.0 / 6.0) * sigma
+    return _finish(x, up_imu, mu + sigma * centre, soft, field, settings)
+
+
+def fit_hard_iron(
+    mag_ut: F64, soft_iron: F64, up_imu: F64 | None = None,
+    settings: MagCalSettings = DEFAULT_MAGCAL_SETTINGS,
+) -> MagCalibration:
+    """Refit hard iron and field strength (4 parameters) keeping ``soft_iron [3, 3]``.
+
+    The recalibration default: the soft iron is the headset's own material
+    and does not move with the environment, and a sphere fit of
+    ``y = soft_iron · raw`` (centre ``soft_iron · V``) stays well-conditioned
+    on a cap of directions. With ``settings.reference_field_ut`` the radius is
+    that value and only the centre is fitted (module docstring): Gauss–Newton
+    from the free fit's centre, Huber weights at 2.5 robust σ, 10 iterations.
+    Same refusals as :func:`fit_ellipsoid`, except the conditioning test (a
+    near-singular sphere system instead).
+    """
+    x, _, _ = _checked_samples(mag_ut, settings)
+    soft = np.asarray(soft_iron, dtype=np.float64).reshape(3, 3)
+    y = x @ soft.T
+    mu = y.mean(axis=0)
+    sigma = math.sqrt(float(np.mean(np.sum((y - mu) ** 2, axis=1))))
+    p = (y - mu) / sigma
+    design = np.column_stack([2.0 * p, np.ones(len(p))])
+    sol, _, _, sv = np.linalg.lstsq(design, np.sum(p * p, axis=1), rcond=None)
+    if sv[-1] < 1e-3 * sv[0]:
+        raise MagCalibrationError("hard-iron fit: degenerate samples (near-singular system)")
+    centre = mu + sigma * sol[:3]
+    field = sigma * math.sqrt(max(float(sol[3] + sol[:3] @ sol[:3]), 0.0))
+    if settings.reference_field_ut is not None:
+        field = settings.reference_field_ut
+        centre = fit_sphere_centre(y, field, centre)
+    return _finish(x, up_imu, np.linalg.solve(soft, centre), soft, field, settings)
+
+
+def fit_sphere_centre(points: F64, radius: float, start: F64) -> F64:
+    """Centre ``[3]`` minimising Huber-weighted ``Σ (‖p − c‖ − radius)²`` over ``points [N, 3]``.
+
+    Gauss–Newton from ``start [3]``, Huber weights at 2.5 robust σ (MAD), at
+    most 10 iterations (stops when a step is below 1e-4 units). Also the
+    accelerometer's bias fit (:mod:`pluto.runtime.accelcal`, radius g).
+    """
+    y = np.asarray(points, dtype=np.float64)
+    c = np.array(start, dtype=np.float64)
+    for _ in range(10):
+        r = y - c
+        n = np.maximum(np.linalg.norm(r, axis=1), 1e-9)
+        e = n - radius
+        scale = max(1.4826 * float(np.median(np.abs(e - np.median(e)))), 1e-3)
+        w = np.minimum(1.0, 2.5 * scale / np.maximum(np.abs(e), 1e-12))
+        jac = -r / n[:, None]
+        step = np.linalg.lstsq(jac * w[:, None], -e * w, rcond=None)[0]
+        c += step
+        if float(np.abs(step).max()) < 1e-4:
+            break
+    return c
