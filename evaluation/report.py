@@ -61,8 +61,8 @@ def _f(v: float | None, digits: int = 3) -> str:
 
 def _fp(e: EventScores) -> str:
     if e.fp_interval_mean_s is not None:
-        return f"{e.fp_interval_mean_s:.3f} | {_f(e.fp_interval_std_s)}"
-    return f"> {e.fp_interval_lower_bound_s:.1f} ({e.false_positives} FP) | —"
+        return f"{e.fp_interval_mean_s:.3f} \\| {_f(e.fp_interval_std_s)}"
+    return f"> {e.fp_interval_lower_bound_s:.1f} ({e.false_positives} FP) \\| —"
 
 
 def classification_table(r: Results) -> list[str]:

@@ -56,6 +56,14 @@ def add_all(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_info)
 
+    p = sub.add_parser("eval", help="paper metrics, tracking-failure drift, report + figures")
+    p.add_argument("--data", type=Path, required=True, help="dataset root (raw/ + md/, test split)")
+    p.add_argument("--artifacts", type=Path, default=None, help="folder written by pluto export")
+    p.add_argument("--out", type=Path, default=Path("report"), help="report folder")
+    p.add_argument("--sequences", type=int, default=16, help="tracking-failure segments")
+    p.add_argument("--seed", type=int, default=0, help="seed of the segment draw")
+    p.set_defaults(func=cmd_eval)
+
     p = sub.add_parser("demo", help="run the product on the embedded defaults (no hardware)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="where everything goes")
     p.add_argument("--quick", action="store_true", help="a tiny set (2 subjects, 1 minute)")
@@ -141,6 +149,20 @@ def cmd_info(args: argparse.Namespace) -> int:
     else:
         print(info.format_table(infos))
         print(info.LEGEND)
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from pluto.evaluation import navigation
+    from pluto.evaluation.report import markdown
+    from pluto.evaluation.run import evaluate
+
+    stf = navigation.StfSettings(sequences=args.sequences, seed=args.seed)
+    results = evaluate(args.data, args.artifacts, args.out, stf)
+    text = markdown(results)
+    start = text.index("## Acceptance checks") if "## Acceptance checks" in text else 0
+    print(text[start : text.index("## Figures")] if "## Figures" in text else text[start:])
+    print(f"wrote {args.out}/report.md, report.json and {len(results.figures)} figures")
     return 0
 
 

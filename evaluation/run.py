@@ -1,0 +1,236 @@
+"""``pluto eval``: every detector on the test subject, the navigation experiment, the report.
+
+Inputs: any Pluto-format dataset root (synthetic or a user's own, with raw
+and md flavours and a ``test`` split) and an artifacts folder written by
+``pluto export`` (searched recursively for ``cnn.onnx``, ``lstm.onnx``,
+``tcn.onnx``, their ``*_int8.onnx``, ``logit_lstm_step.onnx`` and payload
+``manifest.json`` bundles; whatever is missing is skipped and said so).
+Outputs ``report.md``, ``report.json`` and PNG figures in ``out``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.evaluation import detectors, figures, metrics, navigation
+from pluto.evaluation.report import Check, DetectorResult, Results, write
+from pluto.recordings import dataset
+from pluto.runtime.errors import PlutoError
+
+DEVICE_HZ = 10.0
+EVAL_STRIDE_S = 0.01
+
+
+@dataclass(frozen=True)
+class Artifacts:
+    """Model files found under an artifacts folder (``None``: not there)."""
+
+    onnx: dict[str, Path]  # "CNN", "LSTM", "TCN" (+ " int8")
+    logit_lstm_step: Path | None
+    payload: Path | None
+
+
+def find_artifacts(root: Path | None) -> Artifacts:
+    """Look for the files ``pluto export`` writes (first match wins, sorted paths)."""
+    if root is None:
+        return Artifacts({}, None, None)
+    root = Path(root)
+    if not root.is_dir():
+        raise PlutoError(f"{root}: artifacts folder not found; run `pluto export` first")
+    found: dict[str, Path] = {}
+    for name in ("cnn", "lstm", "tcn"):
+        for suffix, label in (("", ""), ("_int8", " int8")):
+            hits = sorted(root.rglob(f"{name}{suffix}.onnx"))
+            if hits:
+                found[name.upper() + label] = hits[0]
+    steps = sorted(root.rglob("logit_lstm_step.onnx"))
+    manifests = [
+        m
+        for m in sorted(root.rglob("manifest.json"))
+        if "payload" in json.loads(m.read_text()).get("artifacts", {})
+    ]
+    return Artifacts(found, steps[0] if steps else None, manifests[0].parent if manifests else None)
+
+
+def data_source(root: Path) -> str:
+    """A line saying which data this is (synthetic sets carry ``synth.json``)."""
+    meta = Path(root) / "synth.json"
+    if meta.is_file():
+        m = json.loads(meta.read_text())
+        s = m.get("settings", {})
+        return (
+            f"synthetic (pluto data synth: generator v{m.get('generator_version')}, "
+            f"{s.get('subjects')} subjects, {s.get('minutes')} min, seed {s.get('seed')})"
+        )
+    return f"real or user-supplied recordings from {root} (no synth.json)"
+
+
+def _test_subject(root: Path) -> tuple[dataset.RawSubject, dataset.MdSubject, str]:
+    md_refs = [r for r in dataset.discover(root, "md") if r.split == "test"]
+    raw_refs = [r for r in dataset.discover(root, "raw") if r.split == "test"]
+    if not md_refs or not raw_refs:
+        raise PlutoError(
+            f"{root}: expected raw/test/<subject>/ and md/test/<subject>/ "
+            "(run `pluto data md` to make the md flavour)"
+        )
+    md = dataset.read_md_subject(md_refs[0].path)
+    raw = dataset.read_raw_subject(next(r for r in raw_refs if r.name == md_refs[0].name).path)
+    return raw, md, f"test/{md.name}"
+
+
+def run_detectors(md: dataset.MdSubject, art: Artifacts) -> dict[str, tuple[NDArray[np.int8], str]]:
+    """Per-sample labels of every available detector, with how each was run."""
+    t = md.inertial.t_s
+    accel = md.inertial.values[:, :3].astype(np.float32)
+    rate = 1.0 / float(np.median(np.diff(t)))
+    stride = max(1, round(EVAL_STRIDE_S * rate))
+    dev = max(1, round(rate / DEVICE_HZ))
+    out: dict[str, tuple[NDArray[np.int8], str]] = {
+        "Otsu": (detectors.run_otsu(t, md.inertial.values[:, :3]), "every sample")
+    }
+    every = f"every {stride} samples ({EVAL_STRIDE_S * 1e3:g} ms), held"
+    for name, path in art.onnx.items():
+        fn, window = detectors.onnx_window_fn(path)
+        out[f"{name} (ORT)"] = (detectors.run_window_model(fn, window, accel, stride), every)
+    if art.payload is not None:
+        fn, window = detectors.int8_kernel_fn(art.payload)
+        out["TCN int8 (kernels)"] = (detectors.run_window_model(fn, window, accel, stride), every)
+    if art.logit_lstm_step is not None:
+        tick = f"{DEVICE_HZ:g} Hz (every {dev} samples), held"
+        if "TCN" in art.onnx:
+            fn, window = detectors.onnx_window_fn(art.onnx["TCN"])
+            out["Pluto fp32 (ORT)"] = (
+                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, dev),
+                tick,
+            )
+        if art.payload is not None:
+            fn, window = detectors.int8_kernel_fn(art.payload)
+            out["Pluto int8 (kernels)"] = (
+                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, dev),
+                tick,
+            )
+    return out
+
+
+def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list[Check]:
+    """The issue's acceptance comparisons, measured."""
+    by = {d.name: d for d in res}
+    rows = {r.condition: r for r in drift}
+    checks: list[Check] = []
+    otsu = by["Otsu"].classification.accuracy
+    checks.append(Check("Otsu accuracy within 0.65–0.85", f"{otsu:.3f}", 0.65 <= otsu <= 0.85))
+    pluto = next((by[k] for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in by), None)
+    if pluto is not None:
+        c = pluto.classification
+        checks.append(
+            Check(f"{pluto.name}: accuracy ≥ 0.874", f"{c.accuracy:.3f}", c.accuracy >= 0.874)
+        )
+        checks.append(Check(f"{pluto.name}: F1 ≥ 0.887", f"{c.f1:.3f}", c.f1 >= 0.887))
+        tcn = by.get("TCN (ORT)")
+        for kind in ("starts", "stops"):
+            p = getattr(pluto.temporal, kind)
+            o = getattr(by["Otsu"].temporal, kind)
+            pv = p.fp_interval_mean_s or p.fp_interval_lower_bound_s
+            ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
+            checks.append(
+                Check(
+                    f"{kind}: Pluto FP interval ≥ 3 × Otsu's",
+                    f"{pv:.2f} vs {ov:.2f} s",
+                    pv >= 3 * ov,
+                )
+            )
+            if tcn is not None:
+                q = getattr(tcn.temporal, kind)
+                tv = q.fp_interval_mean_s or q.fp_interval_lower_bound_s
+                checks.append(
+                    Check(
+                        f"{kind}: Pluto FP interval ≥ 2 × TCN's",
+                        f"{pv:.2f} vs {tv:.2f} s",
+                        pv >= 2 * tv,
+                    )
+                )
+    if "Pluto, STF" in rows and "KF, STF" in rows:
+        a, b = rows["Pluto, STF"].mean_pct, rows["KF, STF"].mean_pct
+        checks.append(
+            Check(
+                "drift: Pluto with STF ≤ 0.6 × KF with STF",
+                f"{a:.2f} % vs {b:.2f} % (ratio {a / b:.2f})",
+                a <= 0.6 * b,
+            )
+        )
+    return checks
+
+
+def evaluate(
+    data_root: Path,
+    artifacts: Path | None,
+    out: Path,
+    stf: navigation.StfSettings = navigation.DEFAULT_STF_SETTINGS,
+) -> Results:
+    """Run everything and write the report into ``out``; returns the results."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    raw, md, subject = _test_subject(Path(data_root))
+    art = find_artifacts(artifacts)
+    labels = run_detectors(md, art)
+    t = md.inertial.t_s
+    res = [
+        DetectorResult(
+            name, metrics.classification(md.motion, y), metrics.temporal(t, md.motion, y), how
+        )
+        for name, (y, how) in labels.items()
+    ]
+    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in labels), None)
+    stills: dict[str, NDArray[np.bool_] | None] = {"KF": None}
+    if pluto_key is not None:
+        stills["Pluto"] = labels[pluto_key][0] == 0
+    stills["Oracle"] = md.motion == 0
+    truth = navigation.ground_truth(raw, md)
+    segs, drift, tracks = navigation.experiment(md, truth, stills, stf)
+    notes = (
+        []
+        if pluto_key
+        else [
+            "No Pluto artefacts found: the navigation rows use Otsu-free "
+            "KF and the ground-truth oracle only."
+        ]
+    )
+    missing = {"CNN", "LSTM", "TCN"} - set(art.onnx)
+    if missing:
+        notes.append(f"Not evaluated (no artefacts): {', '.join(sorted(missing))}.")
+    r = Results(data_source(Path(data_root)), subject, res, drift, _checks(res, drift), notes=notes)
+    src = r.data_source.split(" (")[0]
+    w0 = float(t[0]) + 0.25 * float(t[-1] - t[0])
+    preds = {k: labels[k][0] for k in ("Otsu", pluto_key) if k}
+    r.figures["labels"] = figures.label_timeline(
+        out / "labels.png",
+        t,
+        md.motion,
+        preds,
+        (w0, w0 + 60.0),
+        f"Labels vs ground truth, {subject} ({src} data)",
+    ).name
+    delays = {k: next(d for d in res if d.name == k).temporal.starts.delays_s for k in preds}
+    r.figures["start_delays"] = figures.delay_histogram(
+        out / "start_delays.png", delays, f"Motion-start detection delay ({src} data)"
+    ).name
+    keys = {k: v for k, v in tracks.items() if k in ("Pluto, STF", "KF, STF")}
+    if not any(k.startswith("Pluto") for k in keys):
+        keys = {k: v for k, v in tracks.items() if k in ("Oracle, STF", "KF, STF")}
+    picks = list(
+        np.random.default_rng(stf.seed).choice(len(segs), min(4, len(segs)), replace=False)
+    )
+    r.figures["trajectories"] = figures.trajectories(
+        out / "trajectories.png",
+        segs,
+        keys,
+        [int(p) for p in picks],
+        f"Bird's-eye trajectories with simulated tracking failure ({src} data)",
+    ).name
+    write(out, r)
+    return r

@@ -1,0 +1,47 @@
+"""``pluto eval`` end to end on a small synthetic set (Otsu, oracle, KF; no models)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pluto.cli import main
+from pluto.evaluation import detectors, navigation
+from pluto.evaluation.run import evaluate, find_artifacts
+from pluto.runtime.errors import PlutoError
+
+
+def test_hold_is_causal() -> None:
+    import numpy as np
+
+    y = detectors.hold(10, np.array([3, 6]), np.array([1, 0]))
+    assert y.tolist() == [0, 0, 0, 1, 1, 1, 0, 0, 0, 0]
+
+
+def test_evaluate_without_artifacts_writes_report(small_set: Path, tmp_path: Path) -> None:
+    r = evaluate(small_set, None, tmp_path, navigation.StfSettings(sequences=2))
+    md = (tmp_path / "report.md").read_text()
+    assert "synthetic (pluto data synth" in md and "Motion Detection Metrics" in md
+    assert "Relative Positioning Drift" in md and "| Otsu |" in md
+    for name in r.figures.values():
+        assert (tmp_path / name).stat().st_size > 1000  # a real PNG
+        assert f"]({name})" in md  # referenced by a relative path
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["detectors"][0]["name"] == "Otsu"
+    assert {row["condition"] for row in data["drift"]} >= {"KF, STF", "Oracle, STF"}
+    assert any("Not evaluated" in n for n in r.notes)
+
+
+def test_missing_artifacts_folder_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(PlutoError, match="artifacts folder not found"):
+        find_artifacts(tmp_path / "nope")
+
+
+def test_cli_eval(small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert (
+        main(["eval", "--data", str(small_set), "--out", str(tmp_path / "rep"), "--sequences", "2"])
+        == 0
+    )
+    assert "Acceptance checks" in capsys.readouterr().out
