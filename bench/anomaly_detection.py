@@ -1,84 +1,81 @@
 """Magnetic-anomaly flag against the synthetic truth (issue 3, acceptance 3).
 
-The firmware pipeline of ``bench/orientation_vs_fusion.py`` (accelerometer
-bias and magnetometer calibration from the first 60 s, then
-:class:`OrientationFilter` with a :class:`MagnetometerMonitor` fed with the
-filter's up estimate) runs over each subject; the monitor's ``anomaly`` flag
-(held between the 100 Hz field samples) is compared, sample by sample, with
-the generator's truth: anomalous where ``disturbance_ut`` (the norm of the
-room's field disturbance at the IMU, walls' steel and transient sources)
-exceeds 5 µT. Goals: ≥ 90 % of the anomalous time flagged, < 5 % of the
-non-anomalous time flagged. Printed for the test subject (the acceptance)
-and every other subject, with the flagged fraction by disturbance size.
+The firmware chain of ``bench/orientation_vs_fusion.py`` (:class:`Ahrs` from
+power-on: the :class:`MagnetometerMonitor` calibrates itself from the first
+~90 s of head motion, then refines; the orientation filter feeds it its
+estimate) runs over each subject; the monitor's ``anomaly`` flag (held
+between the 100 Hz field samples) is compared, sample by sample, with the
+generator's truth: anomalous where ``disturbance_ut`` (the norm of the
+room's field disturbance at the IMU: the walls' steel and transient
+sources) exceeds 5 µT.
 
-    .venv/bin/python bench/anomaly_detection.py [--data DIR]
+The monitor's tests (see ``runtime/magcal.py``): field magnitude, dip, and
+the *vector* test — the measured field rotated into the world by the
+orientation estimate against the calibration's reference vector, the part
+a yaw error also produces (horizontal, across the reference) with a looser
+tolerance. Without a calibration there is no verdict: those samples (the
+desk and the first ~90 s of motion) are reported apart, and the goals are
+scored on the calibrated time (``--all-time`` scores every sample, the
+uncalibrated ones as not flagged). Goals (test subject): ≥ 90 % of the
+anomalous time flagged, < 5 % of the clean time flagged. Printed for every
+subject, with the flagged fraction by disturbance size.
+
+    .venv/bin/python bench/anomaly_detection.py [--data DIR] [--all-time]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
 from pathlib import Path
 
 import numpy as np
-import orientation_vs_fusion as ov
 import truth_common as tc
 
-from pluto.runtime import magcal
-from pluto.runtime.orientation import OrientationFilter
+from pluto.runtime.ahrs import AhrsSettings
+from pluto.runtime.magcal import MagCalSettings
 
 THRESHOLD_UT = 5.0
-
-
-def flags(sub: tc.Subject, fit_s: float, site_field_ut: float | None) -> np.ndarray:
-    """The monitor's anomaly flag at every IMU sample ``[N]`` bool."""
-    table, _ = ov.accel_table(sub, fit_s)
-    _, accel = table.apply_batch(sub.temperature_c, sub.gyro_rad_s, sub.accel_m_s2)
-    sub = dataclasses.replace(sub, accel_m_s2=accel)
-    cal, settings, _ = ov.mag_calibration(sub, fit_s, site_field_ut)
-    mon = magcal.MagnetometerMonitor(settings, cal)
-    f = OrientationFilter(mag_monitor=mon)
-    out = np.zeros(len(sub.t_us), dtype=bool)
-    gyro, acc, mag = sub.gyro_rad_s.tolist(), sub.accel_m_s2.tolist(), sub.mag_ut.tolist()
-    has = np.isfinite(sub.mag_ut[:, 0]).tolist()
-    for i, dt in enumerate(sub.dt_us.tolist()):
-        f.step(dt, gyro[i], acc[i], mag[i] if has[i] else None)
-        out[i] = mon.anomaly
-    return out
+EDGES = (0, 2, 3, 4, 5, 7, 10, 20, 100)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
-    ap.add_argument("--fit-s", type=float, default=60.0)
-    ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: fit the radius")
+    ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: unknown")
+    ap.add_argument("--all-time", action="store_true", help="score uncalibrated time too")
     args = ap.parse_args()
     root = tc.dataset_root(args.data)
     test = tc.test_subject(root)
-    names = [test] + [n for n in tc.subject_folders(root) if n != test]
     site = args.site_field_ut if args.site_field_ut > 0 else None
-    print(f"data: {root}; anomalous = disturbance_ut > {THRESHOLD_UT} µT")
-    print(f"{'subject':12s} {'anomalous':>10s} {'flagged of anomalous':>21s} "
-          f"{'flagged of clean':>17s}   flagged by disturbance (µT bin: fraction)")
+    settings = AhrsSettings(magnetometer=MagCalSettings(reference_field_ut=site))
+    print(f"data: {root}; anomalous = disturbance_ut > {THRESHOLD_UT} µT; scored on "
+          f"{'all' if args.all_time else 'the calibrated'} time")
+    print(f"{'subject':18s} {'calibrated':>10s} {'anomalous':>9s} {'flagged of':>10s} "
+          f"{'flagged of':>10s}   flagged by disturbance (µT bin: fraction)")
+    print(f"{'':18s} {'from s':>10s} {'':>9s} {'anomalous':>10s} {'clean':>10s}")
     result = {}
-    for name in names:
+    for name in tc.all_subjects(root):
         sub = tc.load_subject(root, name)
-        flag = flags(sub, args.fit_s, site)
-        d = sub.truth["disturbance_ut"]
+        accel, _ = tc.accel_table(sub)
+        run = tc.run_ahrs(sub, settings, accel)
+        scored = np.ones(len(sub.t_us), dtype=bool) if args.all_time else run.calibrated
+        flag, d = run.anomaly[scored], sub.truth["disturbance_ut"][scored]
         bad = d > THRESHOLD_UT
         hit = float(flag[bad].mean()) if bad.any() else float("nan")
         false = float(flag[~bad].mean())
-        edges = [0, 2, 3, 4, 5, 7, 10, 20, 100]
         by = []
-        for lo, hi in itertools.pairwise(edges):
+        for lo, hi in itertools.pairwise(EDGES):
             m = (d > lo) & (d <= hi)
             if m.any():
                 by.append(f"{lo}-{hi}: {flag[m].mean():.2f}")
+        first = np.flatnonzero(run.calibrated)
+        t_cal = (sub.t_us[first[0]] - sub.t_us[0]) * 1e-6 if len(first) else float("nan")
         result[name] = (hit, false)
         label = f"{name}{' (test)' if name == test else ''}"
-        print(f"{label:12s} {bad.mean():10.1%} {hit:21.1%} {false:17.1%}   {', '.join(by)}")
+        print(f"{label:18s} {t_cal:10.0f} {bad.mean():9.1%} {hit:10.1%} {false:10.1%}   "
+              f"{', '.join(by)}")
     hit, false = result[test]
     print()
     print(f"{'MET   ' if hit >= 0.9 else 'MISSED'} ≥ 90 % of anomalous time flagged "

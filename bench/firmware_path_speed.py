@@ -1,13 +1,18 @@
 """Per-sample cost of the firmware's 500 Hz path (issue 3, acceptance 4).
 
 Streams the test subject of the default set (≥ 100 000 samples; all of them)
-one sample at a time through calibration apply (:meth:`BiasTable.apply`,
-with calibrated gyro and accel bins) → :meth:`OrientationFilter.step` (with
-the 100 Hz field through a :class:`MagnetometerMonitor`) →
-:meth:`Preprocessor.step` → :meth:`NavigationFilter.predict`, and times
-every sample with ``perf_counter_ns`` (the timer's own cost, ~0.1 µs, is
-included). Prints the median and p99 µs/sample, the real-time factor at
-500 Hz (2000 µs / median) and the ratio to a numpy-matrix textbook version
+from power-on, one sample at a time, through :meth:`Ahrs.step` (the
+device-stillness gate, calibration apply — the gyro bins the desk period
+calibrates, the session's accelerometer bin — the orientation filter with
+the 100 Hz field through a :class:`MagnetometerMonitor`: anomaly tests and
+collection) → :meth:`Preprocessor.step` → :meth:`NavigationFilter.predict`, and
+times every sample with ``perf_counter_ns`` (the timer's own cost, ~0.1 µs,
+is included). The calibration task's jobs are timed apart: feeding a still
+block (250 samples) to the temperature calibrator (:meth:`Ahrs.absorb_block`)
+and the magnetometer fits (the first attitude-aided fit, then a refinement
+every 20 s: ``auto_fit`` off, :meth:`MagnetometerMonitor.fit_now`).
+Prints the median and p99 µs/sample, the real-time factor at 500 Hz (2000
+µs / median) and the ratio to a numpy-matrix textbook version
 of the same path (``np.array`` and ``@`` per sample: bias and correction
 matrix, rotation matrix with Rodrigues' gyro step and tilt/yaw corrections,
 world acceleration, biquad, ``F P Fᵀ + G q Gᵀ`` per axis) run in the same
@@ -27,39 +32,44 @@ import numpy as np
 import truth_common as tc
 
 from pluto.runtime import magcal
-from pluto.runtime.calibration import BiasTable
+from pluto.runtime.ahrs import Ahrs, AhrsSettings
 from pluto.runtime.kalman import NavigationFilter
-from pluto.runtime.orientation import OrientationFilter
 from pluto.runtime.preprocessing import Preprocessor, highpass_coefficients
 
 F64 = tc.F64
 G = 9.80665
 
 
-def ours(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
-    """Per-sample ns of the runtime path."""
-    table = BiasTable()
-    table.gyro.calibrated[60:100] = table.accel.calibrated[60:100] = True
-    table.gyro.bias[60:100] = 0.03
-    table.accel.bias[60:100] = 0.3
-    table.gyro.rebuild()
-    table.accel.rebuild()
-    f = OrientationFilter(mag_monitor=magcal.MagnetometerMonitor(calibration=cal))
+def ours(sub: tc.Subject, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, Ahrs]:
+    """Per-sample ns of the runtime path from power-on; ns of each still-block absorption
+    and of each magnetometer fit (the calibration task's jobs, run between samples)."""
+    accel_t, _ = tc.accel_table(sub)
+    ms = magcal.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
+    ahrs = Ahrs(AhrsSettings(magnetometer=ms, learn_inline=False), accel_table=accel_t)
+    mon = ahrs.monitor
+    assert mon is not None
     pre, nav = Preprocessor(), NavigationFilter()
     temp, gyro, accel = (sub.temperature_c[:n].tolist(), sub.gyro_rad_s[:n].tolist(),
                          sub.accel_m_s2[:n].tolist())
     mag = [m if math.isfinite(m[0]) else None for m in sub.mag_ut[:n].tolist()]
     dts = sub.dt_us[:n].tolist()
-    out = np.empty(n, dtype=np.int64)
+    out, blocks, fits = np.empty(n, dtype=np.int64), [], []
     clock = time.perf_counter_ns
     for i in range(n):
         t0 = clock()
-        g, a = table.apply(temp[i], gyro[i], accel[i])
-        q = f.step(dts[i], g, a, mag[i])
-        lin = pre.step(q, a)
+        q = ahrs.step(dts[i], temp[i], gyro[i], accel[i], mag[i])
+        lin = pre.step(q, ahrs.table.accel_m_s2)
         nav.predict(lin, dts[i])
         out[i] = clock() - t0
-    return out
+        if ahrs.block_pending:  # the calibration task, outside the 500 Hz path
+            t0 = clock()
+            ahrs.absorb_block()
+            blocks.append(clock() - t0)
+        if mon.fit_pending:
+            t0 = clock()
+            mon.fit_now()
+            fits.append(clock() - t0)
+    return (out, np.asarray(blocks, dtype=np.int64), np.asarray(fits, dtype=np.int64), ahrs)
 
 
 def textbook(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
@@ -126,17 +136,24 @@ def main() -> None:
     n = len(sub.t_us) if args.samples <= 0 else min(args.samples, len(sub.t_us))
     if n < 100_000:
         print(f"warning: only {n} samples (< 100 000)")
-    first = np.isfinite(sub.mag_ut[:, 0]) & (sub.t_us - sub.t_us[0] < 60_000_000)
-    cal = magcal.fit_hard_iron(sub.mag_ut[first], np.eye(3),
-                               settings=magcal.MagCalSettings(reference_field_ut=52.0))
-    a = ours(sub, n, cal)
+    a, blocks, fits, ahrs = ours(sub, n)
+    mon = ahrs.monitor
+    identity = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
+    cal = mon.calibration if mon is not None and mon.calibration is not None else identity
     base = textbook(sub, n, cal)
     med, p99 = float(np.median(a)) / 1e3, float(np.percentile(a, 99)) / 1e3
     bmed = float(np.median(base)) / 1e3
     print(f"samples: {n} ({sub.name}, 500 Hz)")
-    print(f"runtime path (calibration apply + orientation with mag + preprocessing + "
-          f"Kalman predict): median {med:.2f} µs/sample, p99 {p99:.2f} µs")
-    print(f"real-time factor at 500 Hz: {2000.0 / med:.0f}×")
+    print("runtime path (stillness gate + calibration apply + orientation with mag + "
+          f"preprocessing + Kalman predict): median {med:.2f} µs/sample, p99 {p99:.2f} µs")
+    print(f"real-time factor at 500 Hz: {2000.0 / med:.0f}×; max {a.max() / 1e3:.0f} µs")
+    if len(blocks):
+        print(f"calibration task: {len(blocks)} still blocks absorbed, median "
+              f"{np.median(blocks) / 1e3:.0f} µs each (250 samples)")
+    if len(fits) and mon is not None:
+        print(f"calibration task: {len(fits)} magnetometer fits ({mon.recalibrations} "
+              f"calibration(s), {mon.refinements} refinements, {mon.failed_fits} refused), "
+              f"median {np.median(fits) / 1e6:.1f} ms, max {fits.max() / 1e6:.1f} ms")
     print(f"numpy-matrix textbook path: median {bmed:.2f} µs/sample; ours is "
           f"{bmed / med:.1f}× faster")
     print(f"{'MET   ' if med <= 25.0 else 'MISSED'} median ≤ 25 µs/sample (≥ 80× real time)")

@@ -1,42 +1,41 @@
 """Orientation against the synthetic truth: ours vs x-io Fusion (issue 3, acceptance 1).
 
-Runs, on the same raw inputs at the same sample times (each IMU sample's own
-``dt``), against the true ``q_world_imu`` of a subject (default: the test
-subject of the default set):
+Per subject (the test subject first, then the training subjects), from
+power-on (the headset on a desk, then worn), on the raw inputs at the
+recording's own sample times:
 
-* *ours + mag*: :class:`OrientationFilter` (online gyro-bias estimate) with
-  the raw magnetometer through a :class:`MagnetometerMonitor` (calibration,
-  anomaly rejection, recalibration);
-* *ours, no mag*;
+* *ours + mag*: the firmware chain :class:`~pluto.runtime.ahrs.Ahrs` —
+  stillness gate → temperature calibrator → bias table → orientation filter
+  (online gyro-bias residual) with the raw field through a
+  :class:`MagnetometerMonitor` that calibrates itself (attitude-aided
+  hard-iron fit after ~90 s of head motion, refined every 20 s) and flags
+  anomalies; the site's field strength ``--site-field-ut`` (default 52 µT,
+  DESIGN §3's lab value; a configuration value the user sets, e.g. from
+  WMM; ``0``: unknown) is its only prior;
+* *ours, no mag*: the same chain without the magnetometer;
 * *Fusion + mag* / *Fusion, no mag*: ``imufusion.Ahrs`` (NWU, gain 0.5,
   gyroscope range 2000 °/s, acceleration and magnetic rejection 10°,
-  rejection timeout 5 s: Fusion's own recommended settings), fed through
-  ``imufusion.Bias`` (its stationary gyro-offset estimator, defaults 3 °/s,
-  3 s) as Fusion's examples do, with the same *calibrated* field; also
-  *Fusion+mag noBias* without it (the better of the two is the comparison).
+  rejection timeout 5 s: Fusion's recommended settings) on *the same
+  calibrated inputs ours got* — the temperature-table gyro, the
+  accelerometer, and our monitor's calibrated field once it has a
+  calibration (before that, no field) — plus ``imufusion.Bias`` (its
+  stationary gyro-offset estimator); *Fusion raw gyro* is Fusion's own
+  pipeline instead (raw gyro through ``imufusion.Bias``), with field. The
+  better Fusion run of each kind is the comparison.
 
-*Magnetometer calibration* (both filters): :func:`fit_hard_iron` on every
-raw field sample of the first ``--mag-fit-s`` seconds (default 60), identity
-soft iron, radius fixed at the site's field strength ``--site-field-ut``
-(default 52 µT, DESIGN §3's lab value; ``--site-field-ut 0`` fits the
-radius too). The full 9-parameter ellipsoid fit is refused on worn-headset
-data (head motion covers only a cap of directions; the ratio is printed).
-*Accelerometer calibration* (both filters): its bias (20–60 mg, a tilt
-error no attitude filter can see, printed as the floor it sets) is fitted
-by :func:`fit_accel_bias` (sphere of radius g through the quiet 0.1 s
-blocks) on the same first ``--mag-fit-s`` seconds, installed in a
-:class:`BiasTable` (one calibrated bin, held at other temperatures) and
-applied to every sample as the firmware does (gyro bins empty: our filter
-estimates the gyro bias online, Fusion with ``imufusion.Bias``).
-``--raw-accel`` skips it.
+*Accelerometer calibration* (all runs): :func:`truth_common.accel_table`
+(sphere fit of the quiet blocks of the first 120 s, applied from t = 0).
 
-*Metrics* (after 10 s of start-up): tilt error = angle between the
-estimated and true up in the IMU frame, RMS; yaw error = twist about world
-z of ``q_est ⊗ q_true⁻¹``, unwrapped, minus its mean over the first second
-(each filter's own initial yaw alignment); *yaw drift* = least-squares slope
-of that error over the run, °/h; *excursion* = its largest magnitude.
-Goals: tilt RMS ≤ 1°, yaw drift ≤ 5 °/h with magnetometer, ours no worse
-than Fusion on either.
+*Metrics* (after 10 s): tilt error = angle between the estimated and true
+up in the IMU frame, RMS and p99; yaw error = twist about world z of
+``q_est ⊗ q_true⁻¹``, unwrapped, minus its mean over 10–11 s (each
+filter's own initial yaw alignment); *yaw drift* = least-squares slope of
+that error, °/h; *max |yaw error|* its largest magnitude (a 5-min recording
+whose heading wanders by a few degrees with the room's field shows a slope
+of tens of °/h with no drift at all; the true local field's own heading
+wander over the unflagged samples is printed as context). Goals (test
+subject): tilt RMS ≤ 1°,
+yaw drift ≤ 5 °/h with magnetometer, ours no worse than Fusion on either.
 
     .venv/bin/python bench/orientation_vs_fusion.py [--data DIR] [--subject NAME]
 """
@@ -44,64 +43,25 @@ than Fusion on either.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 import truth_common as tc
 
-from pluto.runtime import accelcal, magcal
-from pluto.runtime.calibration import BiasTable
-from pluto.runtime.orientation import OrientationFilter
+from pluto.runtime.ahrs import AhrsSettings
+from pluto.runtime.magcal import MagCalSettings
 from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
 
 F64 = tc.F64
 
 
-def mag_calibration(sub: tc.Subject, fit_s: float, site_field_ut: float | None
-                    ) -> tuple[magcal.MagCalibration, magcal.MagCalSettings, str]:
-    """The bench's magnetometer calibration (module docstring) and a note on the full fit."""
-    settings = magcal.MagCalSettings(reference_field_ut=site_field_ut)
-    t = (sub.t_us - sub.t_us[0]) * 1e-6
-    sel = (t < fit_s) & np.isfinite(sub.mag_ut[:, 0])
-    try:
-        magcal.fit_ellipsoid(sub.mag_ut[sel])
-        note = "full ellipsoid fit accepted (not used)"
-    except magcal.MagCalibrationError as err:
-        note = f"full ellipsoid fit refused: {err}"
-    return magcal.fit_hard_iron(sub.mag_ut[sel], np.eye(3), None, settings), settings, note
+def run_fusion(sub: tc.Subject, gyro_rad_s: F64, accel_m_s2: F64, mag_ut: F64 | None,
+               use_bias: bool = True) -> F64:
+    """``imufusion.Ahrs`` (+ ``imufusion.Bias``) over the subject, quaternions ``[N, 4]``.
 
-
-def accel_table(sub: tc.Subject, fit_s: float) -> tuple[BiasTable, F64]:
-    """A bias table holding the accelerometer bias fitted on the first ``fit_s`` seconds."""
-    table = BiasTable()
-    t = (sub.t_us - sub.t_us[0]) * 1e-6
-    first = t < fit_s
-    bias = accelcal.fit_accel_bias(accelcal.quiet_blocks(sub.accel_m_s2[first]))
-    s = table.settings
-    b = round((float(np.median(sub.temperature_c[first])) - s.temperature_min_c) / s.bin_width_c)
-    table.accel.bias[b], table.accel.calibrated[b], table.accel.count[b] = bias, True, 1
-    table.accel.rebuild()
-    return table, bias
-
-
-def run_ours(sub: tc.Subject, cal: magcal.MagCalibration | None,
-             settings: magcal.MagCalSettings) -> tuple[F64, OrientationFilter]:
-    """Our filter over the subject; ``cal`` None runs without the magnetometer."""
-    mon = magcal.MagnetometerMonitor(settings, cal) if cal is not None else None
-    f = OrientationFilter(mag_monitor=mon)
-    out = np.empty((len(sub.t_us), 4))
-    gyro, accel, mag = sub.gyro_rad_s.tolist(), sub.accel_m_s2.tolist(), sub.mag_ut.tolist()
-    has_mag = np.isfinite(sub.mag_ut[:, 0]).tolist()
-    for i, dt in enumerate(sub.dt_us.tolist()):
-        out[i] = f.step(dt, gyro[i], accel[i], mag[i] if (has_mag[i] and mon) else None)
-    return out, f
-
-
-def run_fusion(sub: tc.Subject, cal: magcal.MagCalibration | None, use_bias: bool = True
-               ) -> F64:
-    """``imufusion.Ahrs`` (+ ``imufusion.Bias``) over the subject, quaternions ``[N, 4]``."""
+    ``mag_ut [N, 3]`` calibrated field, NaN where none (or None: no field at all).
+    """
     import imufusion
 
     rate = 1e6 / float(np.median(sub.dt_us))
@@ -112,100 +72,121 @@ def run_fusion(sub: tc.Subject, cal: magcal.MagCalibration | None, use_bias: boo
         rejection_timeout=5.0))
     bias = imufusion.Bias()
     bias.set_settings(imufusion.BiasSettings(sample_rate=rate))
-    gyro_deg = np.degrees(sub.gyro_rad_s)
-    accel_g = sub.accel_m_s2 / STANDARD_GRAVITY_M_S2
-    mag = cal.apply(sub.mag_ut) if cal is not None else sub.mag_ut
-    has_mag = np.isfinite(mag[:, 0]) & (cal is not None)
+    gyro_deg = np.degrees(gyro_rad_s)
+    accel_g = accel_m_s2 / STANDARD_GRAVITY_M_S2
+    has_mag = (np.isfinite(mag_ut[:, 0]) if mag_ut is not None
+               else np.zeros(len(sub.t_us), dtype=bool))
     out = np.empty((len(sub.t_us), 4))
     for i, dt in enumerate(sub.dt_us.tolist()):
         g = bias.update(gyro_deg[i]) if use_bias else gyro_deg[i]
         ahrs.set_sample_period(dt * 1e-6)
         if has_mag[i]:
-            ahrs.update(g, accel_g[i], mag[i])
+            ahrs.update(g, accel_g[i], mag_ut[i])  # type: ignore[index]
         else:
             ahrs.update_no_magnetometer(g, accel_g[i])
         out[i] = ahrs.get_quaternion()
     return out
 
 
-def accel_bias_tilt_floor_deg(sub: tc.Subject) -> float:
-    """RMS tilt the true accelerometer bias alone causes (its part across gravity)."""
-    from pluto.runtime import rotation
+def field_heading_wander(sub: tc.Subject, settle_s: float = 10.0) -> tuple[float, float]:
+    """Slope °/h and max |·| ° of the true local field's heading error, clean samples only.
 
-    up = rotation.rotate_inverse(sub.truth["q_world_imu"], tc.UP)
-    b = sub.truth["accel_bias_m_s2"]
-    across = b - np.sum(b * up, axis=1, keepdims=True) * up
-    return float(np.degrees(np.sqrt(np.mean(np.sum(across**2, axis=1)))) / STANDARD_GRAVITY_M_S2)
+    ``−(heading of the true world field at the IMU − heading of the Earth
+    field)``, over the samples where the disturbance is ≤ 5 µT (those a
+    perfect anomaly flag leaves to the yaw correction), minus its mean over
+    the first second after ``settle_s``, scored like a yaw error: what a
+    perfect filter tracking the unflagged local field would show (context
+    from the truth; no algorithm sees it).
+    """
+    bw = sub.truth["field_world_ut"]
+    earth = np.array(sub.summary["field"]["earth_world_ut"])
+    e = -np.degrees(np.angle(np.exp(1j * (np.arctan2(bw[:, 1], bw[:, 0])
+                                          - math.atan2(earth[1], earth[0])))))
+    t = (sub.t_us - sub.t_us[0]) * 1e-6
+    keep = (t >= settle_s) & (sub.truth["disturbance_ut"] <= 5.0)
+    e = e[keep] - float(np.mean(e[keep][t[keep] < t[keep][0] + 1.0]))
+    return float(np.polyfit(t[keep], e, 1)[0]) * 3600.0, float(np.abs(e).max())
+
+
+def evaluate(sub: tc.Subject, site_field_ut: float | None
+             ) -> tuple[dict[str, tc.OrientationScore], str]:
+    """All runs' scores on one subject, and a line about our magnetometer calibration."""
+    accel, _ = tc.accel_table(sub)
+    ours = tc.run_ahrs(sub, AhrsSettings(magnetometer=MagCalSettings(
+        reference_field_ut=site_field_ut)), accel)
+    no_mag = tc.run_ahrs(sub, AhrsSettings(magnetometer=None), accel)
+    q_true = sub.truth["q_world_imu"]
+    runs = {
+        "ours + mag": ours.q, "ours, no mag": no_mag.q,
+        "Fusion + mag": run_fusion(sub, ours.gyro_rad_s, ours.accel_m_s2, ours.mag_ut),
+        "Fusion+mag noBias": run_fusion(sub, ours.gyro_rad_s, ours.accel_m_s2, ours.mag_ut,
+                                        use_bias=False),
+        "Fusion raw gyro": run_fusion(sub, sub.gyro_rad_s, ours.accel_m_s2, ours.mag_ut),
+        "Fusion, no mag": run_fusion(sub, ours.gyro_rad_s, ours.accel_m_s2, None),
+    }
+    mon = ours.ahrs.monitor
+    assert mon is not None
+    first = np.flatnonzero(ours.calibrated)
+    t_first = (sub.t_us[first[0]] - sub.t_us[0]) * 1e-6 if len(first) else math.nan
+    true_v = np.array(sub.summary["profile"]["hard_iron_ut"])
+    hard = np.array(mon.calibration.hard_iron_ut) if mon.calibration else np.full(3, np.nan)
+    note = (f"monitor: first calibration at {t_first:.0f} s, {mon.refinements} refinements, "
+            f"{mon.recalibrations - 1} recalibrations, {mon.failed_fits} refused fits; final hard "
+            f"iron − true {np.round(hard - true_v, 1).tolist()} µT; table bins "
+            f"{int(ours.ahrs.table.gyro.calibrated.sum())}")
+    return {k: tc.score_orientation(sub.t_us, q, q_true) for k, q in runs.items()}, note
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
-    ap.add_argument("--subject", default=None, help="subject name (default: the test subject)")
-    ap.add_argument("--mag-fit-s", type=float, default=60.0)
-    ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: fit the radius")
-    ap.add_argument("--raw-accel", action="store_true", help="no accelerometer calibration")
+    ap.add_argument("--subject", default=None, help="one subject (default: all, test first)")
+    ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: unknown")
     args = ap.parse_args()
     root = tc.dataset_root(args.data)
-    name = args.subject or tc.test_subject(root)
-    sub = tc.load_subject(root, name)
-    floor = accel_bias_tilt_floor_deg(sub)
-    accel_note = "raw (--raw-accel)"
-    if not args.raw_accel:
-        table, bias = accel_table(sub, args.mag_fit_s)
-        true_b = sub.truth["accel_bias_m_s2"][np.argmin(np.abs(sub.t_us - sub.t_us[0]
-                                                               - 30_000_000))]
-        accel_note = (f"bias {np.round(bias / STANDARD_GRAVITY_M_S2 * 1e3, 1).tolist()} mg "
-                      f"(true at 30 s {np.round(true_b / STANDARD_GRAVITY_M_S2 * 1e3, 1).tolist()}"
-                      f" mg), from the quiet blocks of the first {args.mag_fit_s:g} s")
-        _, accel = table.apply_batch(sub.temperature_c, sub.gyro_rad_s, sub.accel_m_s2)
-        sub = dataclasses.replace(sub, accel_m_s2=accel)
     site = args.site_field_ut if args.site_field_ut > 0 else None
-    cal, settings, note = mag_calibration(sub, args.mag_fit_s, site)
-    print(f"data: {root}  subject: {name} ({sub.duration_s:.0f} s, {len(sub.t_us)} samples)")
-    print(f"magnetometer: {note}")
-    print(f"  used: hard iron {np.round(cal.hard_iron_ut, 2).tolist()} µT (true "
-          f"{np.round(sub.summary['profile']['hard_iron_ut'], 2).tolist()}), field "
-          f"{cal.field_ut:.1f} µT, from the first {args.mag_fit_s:g} s")
-    print(f"accelerometer: {accel_note}")
-    print(f"  tilt floor of the raw accelerometer's true bias (any filter): {floor:.2f}° RMS")
-    q_true = sub.truth["q_world_imu"]
-    runs = {}
-    ours_mag, f_mag = run_ours(sub, cal, settings)
-    runs["ours + mag"] = ours_mag
-    runs["ours, no mag"] = run_ours(sub, None, settings)[0]
-    runs["Fusion + mag"] = run_fusion(sub, cal)
-    runs["Fusion, no mag"] = run_fusion(sub, None)
-    runs["Fusion+mag noBias"] = run_fusion(sub, cal, use_bias=False)
-    print(f"\n{'run':16s} {'tilt RMS °':>10s} {'tilt p99 °':>10s} {'yaw drift °/h':>14s} "
-          f"{'yaw excursion °':>16s}")
-    scores = {}
-    for label, q in runs.items():
-        s = tc.score_orientation(sub.t_us, q, q_true)
-        scores[label] = s
-        print(f"{label:16s} {s.tilt_rms_deg:10.3f} {s.tilt_p99_deg:10.3f} "
-              f"{s.yaw_drift_deg_h:14.1f} {s.yaw_excursion_deg:16.2f}")
-    mon = f_mag.mag_monitor
-    assert mon is not None
-    print(f"\nours + mag: monitor recalibrations {mon.recalibrations}, failed fits "
-          f"{mon.failed_fits}; final gyro bias estimate "
-          f"{np.degrees(f_mag.gyro_bias_rad_s).round(3).tolist()} °/s vs true "
-          f"{np.degrees(sub.truth['gyro_bias_rad_s'][-1]).round(3).tolist()} °/s")
-    om = scores["ours + mag"]
-    fm = min(scores["Fusion + mag"], scores["Fusion+mag noBias"], key=lambda s: s.tilt_rms_deg)
-    on, fn = scores["ours, no mag"], scores["Fusion, no mag"]
+    names = [args.subject] if args.subject else tc.all_subjects(root)
+    test = tc.test_subject(root)
+    print(f"data: {root}; site field {site} µT")
+    results = {}
+    for name in names:
+        sub = tc.load_subject(root, name)
+        scores, note = evaluate(sub, site)
+        results[name] = scores
+        slope, worst = field_heading_wander(sub)
+        print(f"\n{name}{' (test)' if name == test else ''}: {sub.duration_s:.0f} s, "
+              f"{len(sub.t_us)} samples; {note}")
+        print(f"  the room's own field (truth, samples ≤ 5 µT disturbed): heading wander slope "
+              f"{slope:.1f} °/h, max {worst:.1f}°")
+        print(f"  {'run':18s} {'tilt RMS °':>10s} {'tilt p99 °':>10s} {'yaw drift °/h':>14s} "
+              f"{'max |yaw err| °':>16s}")
+        for label, s in scores.items():
+            print(f"  {label:18s} {s.tilt_rms_deg:10.3f} {s.tilt_p99_deg:10.3f} "
+                  f"{s.yaw_drift_deg_h:14.1f} {s.yaw_excursion_deg:16.2f}")
+    if test not in results:
+        return
+    sc = results[test]
+    om, on = sc["ours + mag"], sc["ours, no mag"]
+    fm = min((sc[k] for k in ("Fusion + mag", "Fusion+mag noBias", "Fusion raw gyro")),
+             key=lambda s: abs(s.yaw_drift_deg_h))
+    fm_tilt = min(sc[k].tilt_rms_deg for k in ("Fusion + mag", "Fusion+mag noBias",
+                                                 "Fusion raw gyro"))
+    fn = sc["Fusion, no mag"]
     goals = [
         ("tilt RMS ≤ 1° (ours + mag)", om.tilt_rms_deg <= 1.0),
         ("tilt RMS ≤ 1° (ours, no mag)", on.tilt_rms_deg <= 1.0),
         ("yaw drift ≤ 5 °/h with mag (ours)", abs(om.yaw_drift_deg_h) <= 5.0),
-        ("ours tilt ≤ Fusion's (mag / no mag)",
-         om.tilt_rms_deg <= fm.tilt_rms_deg and on.tilt_rms_deg <= fn.tilt_rms_deg),
-        ("ours |yaw drift| ≤ Fusion's (mag / no mag)",
+        ("ours tilt ≤ Fusion's best (mag / no mag)",
+         om.tilt_rms_deg <= fm_tilt and on.tilt_rms_deg <= fn.tilt_rms_deg),
+        ("ours |yaw drift| ≤ Fusion's best (mag / no mag)",
          abs(om.yaw_drift_deg_h) <= abs(fm.yaw_drift_deg_h)
          and abs(on.yaw_drift_deg_h) <= abs(fn.yaw_drift_deg_h)),
+        ("ours max |yaw err| ≤ Fusion's best, with mag",
+         om.yaw_excursion_deg <= min(sc[k].yaw_excursion_deg for k in (
+             "Fusion + mag", "Fusion+mag noBias", "Fusion raw gyro"))),
     ]
-    print()
+    print(f"\ngoals on the test subject {test}:")
     for text, ok in goals:
         print(f"{'MET   ' if ok else 'MISSED'} {text}")
     if not math.isfinite(om.tilt_rms_deg):

@@ -4,6 +4,10 @@ Loads one subject of a synthetic dataset root (raw files + truth side files)
 as per-IMU-sample streams the firmware sees, and scores orientation
 estimates. Not a bench itself; the scripts next to it import it.
 
+Also runs the firmware's attitude chain (:class:`~pluto.runtime.ahrs.Ahrs`)
+over a subject (:func:`run_ahrs`) with the session's accelerometer
+calibration (:func:`accel_table`).
+
 Streams (``Subject``): ``t_us [N]`` (event time, integer µs), ``dt_us [N]``
 (``dt_us[0]`` = the nominal period), raw ``gyro_rad_s``/``accel_m_s2 [N, 3]``,
 ``mag_ut [N, 3]`` (NaN where the magnetometer, at a fifth of the IMU rate,
@@ -25,7 +29,9 @@ from numpy.typing import NDArray
 from pluto.recordings.dataset import read_raw_subject
 from pluto.recordings.synth.generate import write_dataset
 from pluto.recordings.synth.profile import SynthSettings
-from pluto.runtime import rotation
+from pluto.runtime import accelcal, rotation
+from pluto.runtime.ahrs import Ahrs, AhrsSettings
+from pluto.runtime.calibration import DEFAULT_CALIBRATION_SETTINGS, SensorTable
 
 F64 = NDArray[np.float64]
 UP = np.array([0.0, 0.0, 1.0])
@@ -59,16 +65,15 @@ def dataset_root(data: Path | None) -> Path:
     return Path(write_dataset(root, SynthSettings(), progress=False))
 
 
+def all_subjects(root: Path) -> list[str]:
+    """Every subject name, the test subject first."""
+    test = test_subject(root)
+    return [test] + [n for n in subject_folders(root) if n != test]
+
+
 def subject_folders(root: Path) -> dict[str, tuple[str, Path]]:
     """``name -> (split, truth folder)`` of every subject with truth."""
     return {p.name: (p.parent.name, p) for p in sorted((root / "truth").glob("*/*"))}
-
-
-def largest_train_subject(root: Path) -> str:
-    """Name of the training subject with the most IMU samples."""
-    meta = json.loads((root / "synth.json").read_text())
-    train = [s for s in meta["subjects"] if s["split"] == "train"]
-    return str(max(train, key=lambda s: s["duration_s"])["name"])
 
 
 def test_subject(root: Path) -> str:
@@ -147,12 +152,64 @@ def score_orientation(t_us: NDArray[np.int64], q_est: F64, q_true: F64,
                             slope, e0, float(np.abs(e).max()))
 
 
-def quiet_up_imu(accel_m_s2: F64, gravity_m_s2: float = 9.80665,
-                 tolerance_m_s2: float = 0.3) -> F64:
-    """Unit up ``[N, 3]`` in the IMU frame from the accelerometer, NaN where
-    ``|‖a‖ − g|`` exceeds ``tolerance_m_s2`` (the head accelerates)."""
-    a = np.asarray(accel_m_s2, dtype=np.float64)
-    n = np.linalg.norm(a, axis=1)
-    up = a / n[:, None]
-    up[np.abs(n - gravity_m_s2) > tolerance_m_s2] = np.nan
-    return np.asarray(up, dtype=np.float64)
+ACCEL_FIT_S = 120.0
+
+
+def accel_table(sub: Subject, fit_s: float = ACCEL_FIT_S) -> tuple[SensorTable, F64]:
+    """Accelerometer bins from the session's first ``fit_s`` seconds, and the bias ``[3]``.
+
+    :func:`~pluto.runtime.accelcal.fit_accel_bias` on the quiet 0.1 s blocks
+    (the headset on the desk and worn), written into the bin of their median
+    temperature (the table holds it at every other temperature). The benches
+    apply it from t = 0: a calibration-task result persisted from the
+    session start, the one acausal step of the chain (the accelerometer bias
+    drifts ~5 mg over a warm-up, so it is not refitted later).
+    """
+    t = (sub.t_us - sub.t_us[0]) * 1e-6
+    first = t < fit_s
+    bias = accelcal.fit_accel_bias(accelcal.quiet_blocks(sub.accel_m_s2[first]))
+    table = SensorTable(DEFAULT_CALIBRATION_SETTINGS)
+    s = table.settings
+    b = round((float(np.median(sub.temperature_c[first])) - s.temperature_min_c) / s.bin_width_c)
+    table.bias[b], table.calibrated[b], table.count[b] = bias, True, 1
+    table.rebuild()
+    return table, bias
+
+
+@dataclass(frozen=True)
+class AhrsRun:
+    """Per-sample outputs of :func:`run_ahrs` (``[N, ...]``) and the chain after the run.
+
+    ``gyro_rad_s`` is the table-calibrated gyro the filter got; ``mag_ut``
+    the monitor's calibrated field (NaN without a reading or a calibration);
+    ``anomaly`` the monitor's flag (held between field samples) and
+    ``calibrated`` whether the monitor had a calibration.
+    """
+
+    q: F64
+    gyro_rad_s: F64
+    accel_m_s2: F64
+    mag_ut: F64
+    anomaly: NDArray[np.bool_]
+    calibrated: NDArray[np.bool_]
+    ahrs: Ahrs
+
+
+def run_ahrs(sub: Subject, settings: AhrsSettings, accel: SensorTable | None) -> AhrsRun:
+    """Stream the raw subject through :class:`Ahrs` sample by sample (power-on at t = 0)."""
+    ah = Ahrs(settings, accel_table=accel)
+    n = len(sub.t_us)
+    q, gyro, acc = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+    mag = np.full((n, 3), np.nan)
+    anomaly, calibrated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    g, a, m = sub.gyro_rad_s.tolist(), sub.accel_m_s2.tolist(), sub.mag_ut.tolist()
+    temp, has = sub.temperature_c.tolist(), np.isfinite(sub.mag_ut[:, 0]).tolist()
+    mon, table = ah.monitor, ah.table
+    for i, dt in enumerate(sub.dt_us.tolist()):
+        q[i] = ah.step(dt, temp[i], g[i], a[i], m[i] if has[i] else None)
+        gyro[i], acc[i] = table.gyro_rad_s, table.accel_m_s2
+        if mon is not None and mon.calibration is not None:
+            calibrated[i], anomaly[i] = True, mon.anomaly
+            if has[i]:
+                mag[i] = mon.mag_ut
+    return AhrsRun(q, gyro, acc, mag, anomaly, calibrated, ah)

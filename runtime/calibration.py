@@ -56,10 +56,10 @@ class CalibrationTableError(PlutoError):  # type: ignore[misc]  # (pluto.* is An
 class CalibrationSettings:
     """Bin grid, ICI rule and lookup policy, validated at construction.
 
-    Tolerances are intersection widths per axis: 0.01 °/s (gyro), 0.005 m/s²
-    (accel, ≈0.5 mg); ``ici_gamma`` is Γ. At typical low-cost noise (500 Hz) a
-    bin needs ~8-16 s of stillness, at most 64 s (32 000 samples).
-    """
+    Tolerances are intersection widths per axis: 0.02 °/s (gyro, ±0.01 °/s: 5× inside
+    a 0.05 °/s goal; 2–8 s of stillness per bin at 500 Hz), 0.005 m/s² (accel, ≈0.5 mg);
+    ``ici_gamma`` is Γ. A line needs 3 bins over 1 °C (slope error ≈ 0.01 °/s/K at
+    ±0.005 °/s per bin, below typical tempcos of 0.01–0.05 °/s/K)."""
 
     temperature_min_c: float = -10.0
     temperature_max_c: float = 70.0
@@ -67,11 +67,11 @@ class CalibrationSettings:
     ici_gamma: float = 2.0
     ici_first_n: int = 500
     ici_scales: int = 7
-    gyro_tolerance_rad_s: float = math.radians(0.01)
+    gyro_tolerance_rad_s: float = math.radians(0.02)
     accel_tolerance_m_s2: float = 0.005
     extrapolation: Literal["hold", "line"] = "line"
-    line_min_bins: int = 4
-    line_min_span_c: float = 2.0
+    line_min_bins: int = 3
+    line_min_span_c: float = 1.0
     initial_temperature_c: float = 25.0
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
 

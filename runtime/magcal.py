@@ -2,39 +2,57 @@
 
 Owns the per-sample monitor (:class:`MagnetometerMonitor`) that calibrates
 each reading, flags anomalies (the orientation filter suspends yaw correction
-on them) and recalibrates when an anomaly persists. The fits it uses
-(:func:`fit_ellipsoid`, :func:`fit_hard_iron`), the calibration record
+on them), keeps the reference field and recalibrates when an anomaly
+persists. The fits it uses (:func:`fit_hard_iron_attitude`,
+:func:`fit_ellipsoid`, :func:`fit_hard_iron`), the calibration record
 (:class:`MagCalibration`) and the settings live in :mod:`pluto.runtime.magfit`
 and are re-exported here.
 
 *Model* (Ozyagcilar 2012, AN4246): ``raw = W · B_imu + V`` with hard iron
 ``V`` and a symmetric soft-iron matrix ``W``; the calibrated field is
-``m = W⁻¹ (raw − V)``. The fit is the general quadric least squares
+``m = W⁻¹ (raw − V)``. The ellipsoid fit is the general quadric least squares
 ``xᵀAx + 2bᵀx + d = 0`` (smallest right singular vector of the design matrix
 on centred, scaled data): ``V = −A⁻¹b``, ``W⁻¹ = sqrtm(A/k)`` scaled to unit
 determinant, and the field strength ``B = det(A/k)^(−1/6)`` (``k = VᵀAV − d``).
 A rotation inside ``W`` is unobservable; like AN4246 we take ``W`` symmetric.
 
-*Anomaly* (per sample): ``| ‖m‖ − B | > field_tolerance_ut`` or, when the up
-direction is given, ``|dip − dip_ref| > dip_tolerance_rad``, where
-``dip = asin(−m·û/‖m‖)`` is the inclination below the horizontal (Moscow
-≈72°). The flag sets at the first bad sample and clears after
-``anomaly_clear_us`` of good ones. Once it has lasted ``recalibrate_after_us``
-the monitor recalibrates: it collects a raw sample every
-``collect_interval_us`` into a ring of ``buffer_samples``, and when full tries
-a fit every ``retry_interval_us`` (refusals counted in ``failed_fits``): by
-default :func:`fit_hard_iron` (keep the soft iron, refit hard iron and ``B``:
-head motion covers only a cap of directions, on which the 9-parameter fit is
-ill-conditioned), :func:`fit_ellipsoid` when there is no calibration yet or
-``recalibration_model="full"`` (with ``reference_field_ut`` a first
-calibration falls back to a hard-iron fit with identity soft iron when the
-ellipsoid fit is refused). A success replaces the calibration (new ``B``
-and dip reference) and bumps ``epoch`` (the orientation filter re-captures its
-yaw reference on it). If the anomaly clears during collection, the
-recalibration is cancelled. Without any calibration the monitor collects from
-the start. The fit runs inside :meth:`MagnetometerMonitor.step` (a few ms, at
-most once per ``retry_interval_us``) unless ``auto_fit`` is off; then the
-calibration task polls ``fit_pending`` and calls ``fit_now``.
+*Anomaly* (per sample, ``q`` the orientation filter's estimate):
+``| ‖m‖ − B | > field_tolerance_ut``; with ``q``, ``|dip − dip_ref| >
+dip_tolerance_rad`` (``dip = asin(−m·û/‖m‖)``, the inclination below the
+horizontal, Moscow ≈72°); and with ``q`` and a reference vector ``B_w`` (the
+Earth field in the filter's world frame) the *vector* test on ``e = R(q)·m −
+B_w``: its part across ``B_w``'s horizontal direction, ``e_h``, is what a
+heading-only disturbance makes — and a yaw error too, so it has its own
+tolerance — and the rest has another: anomalous when ``(|e|² − e_h²) /
+vector_tolerance_ut² + e_h² / heading_tolerance_ut² > 1``. Magnitude and
+dip cannot see a disturbance that only turns the horizontal field (8 µT
+across a 16 µT horizontal field: 27° of heading, 0.6 µT and 2° of dip).
+*Circularity*: the yaw estimate comes from the field, so a disturbance that
+builds up slowly is partly followed before it is flagged; the filter's yaw
+loop is slow (20 s) and stops while flagged, and the reference is the
+fitted Earth field, not the last reading. The flag sets at the first bad
+sample and clears after ``anomaly_clear_us`` of good ones.
+
+*Collection and fits*: a raw sample with its ``q`` goes into a ring of
+``buffer_samples`` every ``collect_interval_us`` if it moved by at least
+``collect_min_step_ut`` since the last (a headset on a desk adds one sample,
+not thousands). Without a calibration (from power-on) and, once an anomaly
+has lasted ``recalibrate_after_us``, while recalibrating, a fit is tried
+every ``retry_interval_us`` from ``fit_samples`` on (refusals counted in
+``failed_fits``): :func:`fit_hard_iron_attitude` when the samples have
+attitudes (hard iron and the world field *vector* at once; the filter
+corrects no yaw meanwhile, so the attitudes come from gyro and
+accelerometer), else :func:`fit_hard_iron` (keep the soft iron) or
+:func:`fit_ellipsoid` (no calibration yet, or ``recalibration_model="full"``).
+A success replaces the calibration and bumps ``epoch``; if the anomaly clears
+during a recalibration, it is cancelled. Calibrated, the collection goes on
+and every ``refine_interval_us`` the attitude-aided fit of the last
+``buffer_samples`` *refines* the calibration in place (``refinements``). A
+calibration without a reference vector gets one from
+:meth:`MagnetometerMonitor.capture_reference` (the filter calls it when it
+captures its yaw reference). Fits run inside :meth:`MagnetometerMonitor.step`
+(a few ms, at most once per retry or refinement interval) unless ``auto_fit``
+is off; then the calibration task polls ``fit_pending`` and calls ``fit_now``.
 """
 
 from __future__ import annotations
@@ -53,21 +71,25 @@ from pluto.runtime.magfit import (
     dip_angles_rad,
     fit_ellipsoid,
     fit_hard_iron,
+    fit_hard_iron_attitude,
 )
 
 F64 = NDArray[np.float64]
 __all__ = [
     "DEFAULT_MAGCAL_SETTINGS", "MagCalSettings", "MagCalibration", "MagCalibrationError",
     "MagnetometerMonitor", "dip_angles_rad", "fit_ellipsoid", "fit_hard_iron",
+    "fit_hard_iron_attitude",
 ]
 
 class MagnetometerMonitor:
     """Per-sample calibration, anomaly flag and recalibration (module docstring).
 
     Inspectable: ``mag_ut`` (last calibrated field, list [3], overwritten),
-    ``anomaly``, ``recalibrating``, ``field_error_ut``, ``dip_error_rad``,
-    ``anomaly_us`` (how long the current anomaly has lasted), ``epoch``,
-    counters ``recalibrations``, ``failed_fits``, ``nonfinite_count``, and
+    ``reference_world_ut`` (the reference field vector in the orientation
+    filter's world frame, list [3], or None), ``anomaly``, ``recalibrating``,
+    ``field_error_ut``, ``dip_error_rad``, ``vector_error_ut``, ``anomaly_us``
+    (how long the current anomaly has lasted), ``epoch``, counters
+    ``recalibrations``, ``failed_fits``, ``nonfinite_count``, and
     ``last_fit_error``.
     """
 
@@ -77,43 +99,62 @@ class MagnetometerMonitor:
     ) -> None:
         self.settings = settings
         self._buffer = np.zeros((settings.buffer_samples, 3))
-        self._buffer_up = np.zeros((settings.buffer_samples, 3))
+        self._buffer_q = np.zeros((settings.buffer_samples, 4))
         self.mag_ut = [0.0, 0.0, 0.0]
+        self.reference_world_ut: list[float] | None = None
         self.epoch = 0
         self.recalibrations = 0
+        self.refinements = 0
         self.failed_fits = 0
         self.nonfinite_count = 0
         self.last_fit_error = ""
         self.set_calibration(calibration)
 
-    def set_calibration(self, calibration: MagCalibration | None) -> None:
-        """Install a calibration (None: collect one), clear the anomaly, bump ``epoch``."""
+    def set_calibration(self, calibration: MagCalibration | None,
+                        keep_collection: bool = False) -> None:
+        """Install a calibration (None: collect one), clear the anomaly, bump ``epoch``.
+
+        The reference vector is the calibration's ``field_world_ut`` (without
+        one, None until :meth:`capture_reference`). ``keep_collection`` keeps
+        the collected samples (a calibration fitted from them: their attitudes
+        are in the same frame) instead of starting afresh.
+        """
         self.calibration = calibration
         if calibration is not None:
             self._hard = calibration.hard_iron_ut
             self._soft = calibration.soft_iron
             self._field = calibration.field_ut
             self._dip = calibration.dip_rad
+            ref = calibration.field_world_ut
+            self.reference_world_ut = None if ref is None else [ref[0], ref[1], ref[2]]
         self._dip_sum, self._dip_n = 0.0, 0
-        self.anomaly = calibration is None
+        self.anomaly = False
         self.recalibrating = calibration is None
         self.field_error_ut = 0.0
         self.dip_error_rad = 0.0
+        self.vector_error_ut = 0.0
+        self.heading_error_ut = 0.0
         self.anomaly_us = 0
         self._good_us = 0
-        self._start_collection()
+        if not keep_collection:
+            self._start_collection()
         self.epoch += 1
 
     def _start_collection(self) -> None:
         self._n_collected = 0
         self._since_collect_us = self.settings.collect_interval_us
         self._since_fit_us = self.settings.retry_interval_us
+        self._last_collected = (math.inf, math.inf, math.inf)
 
-    def step(self, dt_us: int, mag_ut: Sequence[float], up_imu: Sequence[float] | None) -> bool:
-        """One raw reading ``[3]`` µT; ``up_imu [3]`` unit up in the IMU frame or None.
+    def step(self, dt_us: int, mag_ut: Sequence[float],
+             q_world_imu: Sequence[float] | None) -> bool:
+        """One raw reading ``[3]`` µT with the orientation estimate ``[w, x, y, z]`` or None.
 
-        ``dt_us`` is the time since the previous call (non-positive counts as 0).
-        Returns True when ``mag_ut`` is calibrated and not anomalous (usable for yaw).
+        ``dt_us`` is the time since the previous call (non-positive counts as
+        0). The estimate gives the up direction (dip test) and the predicted
+        field ``R(q)ᵀ·reference_world_ut`` (vector test); without it only the
+        magnitude is tested. Returns True when ``mag_ut`` is calibrated and not
+        anomalous (usable for yaw).
         """
         s = self.settings
         dt = dt_us if dt_us > 0 else 0
@@ -130,18 +171,61 @@ class MagnetometerMonitor:
             norm = math.sqrt(mx * mx + my * my + mz * mz)
             self.field_error_ut = norm - self._field
             bad = abs(self.field_error_ut) > s.field_tolerance_ut or norm == 0.0
-            if up_imu is not None and not bad:
-                sd = -(mx * up_imu[0] + my * up_imu[1] + mz * up_imu[2]) / norm
-                dip = math.asin(min(1.0, max(-1.0, sd)))
-                if self._dip is None:
-                    self._learn_dip(dip)
-                else:
-                    self.dip_error_rad = dip - self._dip
-                    bad = abs(self.dip_error_rad) > s.dip_tolerance_rad
+            if q_world_imu is not None and not bad:
+                bad = self._attitude_tests(mx, my, mz, norm, q_world_imu)
             self._update_flag(bad, dt)
-        if self.recalibrating:
-            self._collect(dt, (rx, ry, rz), up_imu)
+        if self.recalibrating or (s.refine_interval_us and q_world_imu is not None):
+            self._collect(dt, (rx, ry, rz), q_world_imu)
         return self.calibration is not None and not self.anomaly
+
+    def _attitude_tests(self, mx: float, my: float, mz: float, norm: float,
+                        q: Sequence[float]) -> bool:
+        """Dip and vector tests with the estimate ``q``; True when anomalous."""
+        s = self.settings
+        w, x, y, z = q[0], q[1], q[2], q[3]
+        # the field in the world: v + w·t + u×t, t = 2 u×v
+        tx, ty, tz = 2.0 * (y * mz - z * my), 2.0 * (z * mx - x * mz), 2.0 * (x * my - y * mx)
+        bx = mx + w * tx + (y * tz - z * ty)
+        by = my + w * ty + (z * tx - x * tz)
+        bz = mz + w * tz + (x * ty - y * tx)
+        dip = math.asin(min(1.0, max(-1.0, -bz / norm)))
+        if self._dip is None:
+            self._learn_dip(dip)
+        else:
+            self.dip_error_rad = dip - self._dip
+            if abs(self.dip_error_rad) > s.dip_tolerance_rad:
+                return True
+        ref = self.reference_world_ut
+        if ref is None:
+            return False
+        # ‖R m − B_w‖ = ‖m − Rᵀ B_w‖ (rotations keep lengths)
+        ex, ey, ez = bx - ref[0], by - ref[1], bz - ref[2]
+        e2 = ex * ex + ey * ey + ez * ez
+        self.vector_error_ut = math.sqrt(e2)
+        # the part a yaw error also makes: horizontal, across the reference
+        nh = math.hypot(ref[0], ref[1])
+        perp = (ey * ref[0] - ex * ref[1]) / nh if nh > 0.0 else 0.0
+        self.heading_error_ut = perp
+        tv, th = s.vector_tolerance_ut, s.heading_tolerance_ut
+        return (e2 - perp * perp) / (tv * tv) + perp * perp / (th * th) > 1.0
+
+    def capture_reference(self, q_world_imu: Sequence[float]) -> bool:
+        """Take the last calibrated field, rotated into the world by ``q_world_imu``
+        ``[w, x, y, z]``, as the reference vector.
+
+        For a calibration without ``field_world_ut`` (the orientation filter
+        calls it when it captures its yaw reference, after a usable reading);
+        False, and nothing captured, without a calibration or in an anomaly.
+        """
+        if self.calibration is None or self.anomaly:
+            return False
+        w, x, y, z = q_world_imu[0], q_world_imu[1], q_world_imu[2], q_world_imu[3]
+        mx, my, mz = self.mag_ut
+        tx, ty, tz = 2.0 * (y * mz - z * my), 2.0 * (z * mx - x * mz), 2.0 * (x * my - y * mx)
+        self.reference_world_ut = [mx + w * tx + (y * tz - z * ty),
+                                   my + w * ty + (z * tx - x * tz),
+                                   mz + w * tz + (x * ty - y * tx)]
+        return True
 
     def _learn_dip(self, dip_rad: float) -> None:
         self._dip_sum += dip_rad
@@ -167,45 +251,88 @@ class MagnetometerMonitor:
                 self._start_collection()
 
     def _collect(self, dt_us: int, raw: tuple[float, float, float],
-                 up_imu: Sequence[float] | None) -> None:
+                 q: Sequence[float] | None) -> None:
         s = self.settings
         self._since_collect_us += dt_us
         self._since_fit_us += dt_us
-        if self._since_collect_us >= s.collect_interval_us:
+        last = self._last_collected
+        step = math.sqrt((raw[0] - last[0]) ** 2 + (raw[1] - last[1]) ** 2
+                         + (raw[2] - last[2]) ** 2)
+        if self._since_collect_us >= s.collect_interval_us and step >= s.collect_min_step_ut:
             self._since_collect_us = 0
+            self._last_collected = raw
             i = self._n_collected % s.buffer_samples
             self._buffer[i] = raw
-            self._buffer_up[i] = up_imu if up_imu is not None else (math.nan,) * 3
+            self._buffer_q[i] = q if q is not None else (math.nan,) * 4
             self._n_collected += 1
-        if (s.auto_fit and self._n_collected >= s.buffer_samples
-                and self._since_fit_us >= s.retry_interval_us):
-            self._since_fit_us = 0
+        if s.auto_fit and self.fit_pending:
             self.fit_now()
 
     @property
     def fit_pending(self) -> bool:
-        """True when a recalibration has a full buffer (for a caller with ``auto_fit`` off)."""
-        return self.recalibrating and self._n_collected >= self.settings.buffer_samples
+        """True when a fit is due (for a caller with ``auto_fit`` off): a recalibration
+        with ``fit_samples`` collected, every ``retry_interval_us`` until one is
+        accepted, or, calibrated, a refinement every ``refine_interval_us``."""
+        s = self.settings
+        if self._n_collected < s.fit_samples:
+            return False
+        if self.recalibrating:
+            return self._since_fit_us >= s.retry_interval_us
+        return s.refine_interval_us > 0 and self._since_fit_us >= s.refine_interval_us
 
     def fit_now(self) -> bool:
-        """Fit the collected samples; True and a new calibration on success (not per tick)."""
+        """Fit the collected samples; True when a calibration was installed (not per tick).
+
+        *Recalibrating*: with an attitude for at least ``min_samples`` buffered
+        samples, :func:`fit_hard_iron_attitude` on those (keeping the current
+        soft iron), otherwise the sphere/ellipsoid fits of the module
+        docstring; a success replaces the calibration (``recalibrations``,
+        ``epoch``). *Calibrated* (a refinement): the attitude-aided fit of the
+        collection, which keeps running, so the samples of the last minutes,
+        spread over the room and the head's headings, average the local
+        disturbances a first fit may have been made in; a success replaces hard
+        iron, field strength, dip and reference vector in place
+        (``refinements``; flags and ``epoch`` stay). The reference's *heading*
+        is refitted from attitudes whose yaw was corrected toward it, so it
+        can wander a little from refinement to refinement (on the default
+        synthetic set keeping it fixed helped one subject and hurt another).
+        Refusals count in ``failed_fits``.
+        """
+        self._since_fit_us = 0
         n = min(self._n_collected, self.settings.buffer_samples)
-        up = self._buffer_up[:n] if np.any(np.isfinite(self._buffer_up[:n])) else None
+        buf, qbuf = self._buffer[:n], self._buffer_q[:n]
+        cal0 = self.calibration
+        soft = np.eye(3) if cal0 is None else np.asarray(cal0.soft_iron).reshape(3, 3)
+        known = np.isfinite(qbuf[:, 0])
         try:
-            if self.calibration is not None and self.settings.recalibration_model == "hard_iron":
-                soft = np.asarray(self.calibration.soft_iron).reshape(3, 3)
-                cal = fit_hard_iron(self._buffer[:n], soft, up, self.settings)
-            elif self.calibration is None and self.settings.reference_field_ut is not None:
-                try:  # a first calibration: full if the coverage allows, else hard iron
-                    cal = fit_ellipsoid(self._buffer[:n], up, self.settings)
-                except MagCalibrationError:
-                    cal = fit_hard_iron(self._buffer[:n], np.eye(3), up, self.settings)
+            if np.count_nonzero(known) >= self.settings.min_samples:
+                cal = fit_hard_iron_attitude(buf[known], qbuf[known], soft, self.settings)
+            elif self.recalibrating:
+                cal = self._fit_without_attitude(buf, soft)
             else:
-                cal = fit_ellipsoid(self._buffer[:n], up, self.settings)
+                return False
         except MagCalibrationError as err:
             self.failed_fits += 1
             self.last_fit_error = str(err)
             return False
-        self.recalibrations += 1
-        self.set_calibration(cal)
+        if self.recalibrating:
+            self.recalibrations += 1
+            self.set_calibration(cal, keep_collection=True)
+            return True
+        self.refinements += 1
+        self.calibration = cal
+        self._hard, self._field, self._dip = cal.hard_iron_ut, cal.field_ut, cal.dip_rad
+        ref = cal.field_world_ut
+        self.reference_world_ut = None if ref is None else [ref[0], ref[1], ref[2]]
         return True
+
+    def _fit_without_attitude(self, buf: F64, soft: F64) -> MagCalibration:
+        s = self.settings
+        if self.calibration is not None and s.recalibration_model == "hard_iron":
+            return fit_hard_iron(buf, soft, None, s)
+        if self.calibration is None and s.reference_field_ut is not None:
+            try:  # a first calibration: full if the coverage allows, else hard iron
+                return fit_ellipsoid(buf, None, s)
+            except MagCalibrationError:
+                return fit_hard_iron(buf, np.eye(3), None, s)
+        return fit_ellipsoid(buf, None, s)

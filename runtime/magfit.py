@@ -14,6 +14,19 @@ field strength (a geomagnetic model's value for the location, e.g. WMM; the
 ``reference_field_ut`` setting), :func:`fit_hard_iron` fixes the radius and
 solves for the centre alone by Gauss–Newton with Huber weights, which pins
 that axis (≈1° of heading on the same data, the floor of an identity soft iron).
+
+*Attitude-aided fit.* Better still, when the orientation filter's estimate
+is known for each sample (:func:`fit_hard_iron_attitude`): the Earth field
+is a constant vector in the world frame, the hard iron a constant vector in
+the IMU frame, so ``W⁻¹·raw_i = R_iᵀ·B_w + W⁻¹·V`` is *linear* in ``B_w``
+and ``V``, and any head rotation (yaw included) separates them — the fit
+uses every component of the field, not only its magnitude. The attitudes
+must come from gyro and accelerometer alone (the magnetometer's yaw
+correction off, as it is while the monitor collects); a few degrees of gyro
+yaw drift over the collection cost about as much in the fitted reference.
+On the default synthetic set (first 60–120 s, the headset on a desk, then
+worn) the horizontal hard iron comes within ~1.5 µT, against 2–9 µT for
+the sphere fit of the same samples.
 """
 
 from __future__ import annotations
@@ -25,6 +38,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from pluto.runtime import rotation
 from pluto.runtime.errors import ConfigError, PlutoError
 
 F64 = NDArray[np.float64]
@@ -38,11 +52,21 @@ class MagCalSettings:
     """Fit acceptance, anomaly tolerances and recalibration timing (integer µs).
 
     ``min_thickness`` is √(smallest / largest eigenvalue) of the samples'
-    covariance: 1 for a full sphere, 0 for a plane. ``max_residual_ut`` bounds
-    the RMS of ``‖m‖ − B`` over the fit samples. A 20 µT disturbance changes
-    ``‖m‖`` by up to 20 µT or the dip by up to ~22° (52 µT field), so the
+    covariance: 1 for a full sphere, 0 for a plane; ``min_attitude_ratio`` the
+    same idea for the attitude-aided fit's design. ``max_residual_ut`` bounds
+    the RMS of ``‖m‖ − B`` over the fit samples (the median vector residual
+    for the attitude-aided fit). A 20 µT disturbance changes ``‖m‖`` by up to
+    20 µT or the dip by up to ~22° (52 µT field): the magnitude and dip
     tolerances (6 µT, 5°) catch it while clean noise (~0.5 µT, a degree of
-    tilt error) stays inside.
+    tilt error) stays inside. The vector test's tolerances: 4 µT (a fitted
+    calibration is good to ~1–1.5 µT on the default synthetic set), 6 µT
+    across the horizontal reference (a yaw error of 5° adds 1.4 µT there).
+    Collection: a sample every 150 ms that moved ≥ 1 µT, 600 of them (≥ 90 s
+    of head motion) for the first fit; refinement every 20 s.
+
+    ``reference_field_ut`` is the *site's* field strength, a configuration
+    value the user sets (a geomagnetic model's value for the location, e.g.
+    WMM: 52 µT in Moscow); None (default) means unknown and the fits find it.
     """
 
     min_samples: int = 60
@@ -55,26 +79,36 @@ class MagCalSettings:
     dip_tolerance_rad: float = math.radians(5.0)
     anomaly_clear_us: int = 200_000
     recalibrate_after_us: int = 10_000_000
-    collect_interval_us: int = 20_000
-    buffer_samples: int = 400
+    collect_interval_us: int = 150_000
+    buffer_samples: int = 600
+    fit_samples: int = 600
     retry_interval_us: int = 1_000_000
     dip_learn_samples: int = 100
     recalibration_model: Literal["hard_iron", "full"] = "hard_iron"
     auto_fit: bool = True
     reference_field_ut: float | None = None
+    vector_tolerance_ut: float = 4.0
+    heading_tolerance_ut: float = 6.0
+    collect_min_step_ut: float = 1.0
+    min_attitude_ratio: float = 0.05
+    refine_interval_us: int = 20_000_000
 
     def __post_init__(self) -> None:
         times = (self.anomaly_clear_us, self.recalibrate_after_us, self.collect_interval_us,
                  self.retry_interval_us)
         checks = {
-            "10 <= min_samples <= buffer_samples (9 unknowns in the fit)":
-                10 <= self.min_samples <= self.buffer_samples,
+            "10 <= min_samples <= fit_samples <= buffer_samples (9 unknowns in the fit)":
+                10 <= self.min_samples <= self.fit_samples <= self.buffer_samples,
             "0 < min_thickness <= 1, 0 < max_null_ratio < 1, max_residual_ut > 0":
                 0.0 < self.min_thickness <= 1.0 and 0.0 < self.max_null_ratio < 1.0
                 and self.max_residual_ut > 0.0,
             "0 < min_field_ut < max_field_ut": 0.0 < self.min_field_ut < self.max_field_ut,
-            "field_tolerance_ut > 0, dip_tolerance_rad > 0":
-                self.field_tolerance_ut > 0.0 and self.dip_tolerance_rad > 0.0,
+            "field, dip, vector and heading tolerances > 0":
+                min(self.field_tolerance_ut, self.dip_tolerance_rad,
+                    self.vector_tolerance_ut, self.heading_tolerance_ut) > 0.0,
+            "collect_min_step_ut >= 0, 0 < min_attitude_ratio < 1, refine_interval_us >= 0":
+                self.collect_min_step_ut >= 0.0 and 0.0 < self.min_attitude_ratio < 1.0
+                and self.refine_interval_us >= 0,
             "the *_us durations and dip_learn_samples > 0":
                 min(times) > 0 and self.dip_learn_samples > 0,
             "recalibration_model in ('hard_iron', 'full')":
@@ -97,7 +131,10 @@ class MagCalibration:
 
     ``soft_iron`` is the symmetric correction ``W⁻¹`` (row-major, det 1);
     ``dip_rad`` the reference inclination or None when unknown (learnt online);
-    ``residual_ut`` the fit's RMS magnitude residual.
+    ``residual_ut`` the fit's RMS magnitude residual (median vector residual
+    for :func:`fit_hard_iron_attitude`); ``field_world_ut`` the reference
+    field *vector* in the orientation filter's world frame, or None (only
+    :func:`fit_hard_iron_attitude` knows it).
     """
 
     hard_iron_ut: tuple[float, float, float]
@@ -105,6 +142,7 @@ class MagCalibration:
     field_ut: float
     dip_rad: float | None = None
     residual_ut: float = 0.0
+    field_world_ut: tuple[float, float, float] | None = None
 
     def apply(self, mag_ut: F64) -> F64:
         """Calibrate raw readings ``[N, 3]`` (or ``[3]``) µT."""
@@ -265,3 +303,88 @@ def fit_sphere_centre(points: F64, radius: float, start: F64) -> F64:
         if float(np.abs(step).max()) < 1e-4:
             break
     return c
+
+
+def fit_hard_iron_attitude(
+    mag_ut: F64, q_world_imu: F64, soft_iron: F64 | None = None,
+    settings: MagCalSettings = DEFAULT_MAGCAL_SETTINGS,
+) -> MagCalibration:
+    """Hard iron and world field from raw fields ``[N, 3]`` µT and attitudes ``[N, 4]``.
+
+    Solves ``S·raw_i = R(q_i)ᵀ·B_w + S·V`` (``S = soft_iron [3, 3]``,
+    identity by default) for the hard iron ``V`` and the world-frame field
+    ``B_w`` by iteratively reweighted least squares: 3 Huber steps (2 robust σ
+    of the residual norms, σ at least 0.3 µT), then Tukey's biweight (zero
+    weight beyond 4σ: a disturbed stretch of the collection drops out), 8 in
+    all. With ``settings.reference_field_ut`` a pseudo-observation pins
+    ``‖B_w‖`` to it (the ``B_w``-vertical / ``V``-axis trade-off of a
+    headset that hardly pitches). The record's ``field_world_ut`` is ``B_w``,
+    ``field_ut`` its norm, ``dip_rad`` its inclination, ``residual_ut`` the
+    median residual norm. Solved through the 6 × 6 normal equations (sums over
+    the samples: cheap, and what an MCU's calibration task would accumulate).
+
+    Raises :class:`MagCalibrationError` on too few or non-finite samples,
+    attitudes too alike to separate ``V`` from ``B_w`` (smallest / largest
+    singular value of their design below ``min_attitude_ratio``: held still,
+    or turned about the vertical only with no tilt, so that the vertical parts
+    mix), a field outside ``min_field_ut..max_field_ut``, or a median residual
+    above ``max_residual_ut`` (the field was not constant).
+    """
+    x = np.asarray(mag_ut, dtype=np.float64)
+    q = np.asarray(q_world_imu, dtype=np.float64)
+    n = len(x)
+    if x.ndim != 2 or x.shape[1] != 3 or q.shape != (n, 4) or n < settings.min_samples:
+        raise MagCalibrationError(
+            f"attitude-aided fit got fields {x.shape} and attitudes {q.shape}: expected "
+            f"[N >= {settings.min_samples}, 3] and [N, 4]; collect more while moving")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(q))):
+        raise MagCalibrationError("attitude-aided fit: samples contain NaN or inf")
+    soft = np.eye(3) if soft_iron is None else np.asarray(soft_iron, dtype=np.float64)
+    y = x @ soft.reshape(3, 3).T
+    rot = rotation.to_matrix(rotation.normalize(q))  # R_i: IMU → world, [N, 3, 3]
+
+    def normal(w: F64) -> F64:
+        """``AᵀWA`` of the design rows ``[R_iᵀ, I]`` (6 × 6), without forming them."""
+        s_r = np.einsum("n,nij->ij", w, rot)
+        eye = float(w.sum()) * np.eye(3)
+        return np.asarray(np.block([[eye, s_r], [s_r.T, eye]]), dtype=np.float64)
+
+    eig = np.linalg.eigvalsh(normal(np.ones(n)))  # squared singular values of the design
+    ratio = math.sqrt(max(float(eig[0]), 0.0) / float(eig[-1]))
+    if ratio < settings.min_attitude_ratio:
+        raise MagCalibrationError(
+            f"attitude-aided fit: attitudes too alike (singular value ratio "
+            f"{ratio:.3f} < {settings.min_attitude_ratio}); turn and tilt the headset")
+    weight: F64 = np.ones(n)
+    sol: F64 = np.zeros(6)
+    ref, k2 = settings.reference_field_ut, 9.0 * n
+    for it in range(8):
+        lhs = normal(weight)
+        rhs = np.concatenate([np.einsum("n,nij,nj->i", weight, rot, y), weight @ y])
+        if ref is not None and it:  # ‖B_w‖ = ref linearised at B: (B/‖B‖)·B_w = ref
+            u = sol[:3] / float(np.linalg.norm(sol[:3]))
+            lhs[:3, :3] += k2 * np.outer(u, u)
+            rhs[:3] += k2 * ref * u
+        sol = np.asarray(np.linalg.solve(lhs, rhs), dtype=np.float64)
+        r = np.linalg.norm(y - np.einsum("nji,j->ni", rot, sol[:3]) - sol[3:], axis=1)
+        scale = max(1.4826 * float(np.median(r)), 0.3)
+        if it < 3:  # Huber from the plain fit, then Tukey's biweight (rejects outliers)
+            weight = np.minimum(1.0, 2.0 * scale / np.maximum(r, 1e-12))
+        else:
+            weight = np.clip(1.0 - (r / (4.0 * scale)) ** 2, 0.0, 1.0) ** 2
+    b_w = sol[:3]
+    field = float(np.linalg.norm(b_w))
+    residual = float(np.median(r))
+    if not settings.min_field_ut <= field <= settings.max_field_ut:
+        raise MagCalibrationError(f"attitude-aided fit: field {field:.1f} µT outside "
+                                  f"{settings.min_field_ut}..{settings.max_field_ut} µT")
+    if residual > settings.max_residual_ut:
+        raise MagCalibrationError(
+            f"attitude-aided fit: median residual {residual:.2f} µT > "
+            f"{settings.max_residual_ut} µT (field not constant during collection?)")
+    hard = np.linalg.solve(soft.reshape(3, 3), sol[3:])
+    dip = math.atan2(-float(b_w[2]), math.hypot(float(b_w[0]), float(b_w[1])))
+    return MagCalibration(
+        (float(hard[0]), float(hard[1]), float(hard[2])),
+        tuple(float(v) for v in soft.ravel()),  # type: ignore[arg-type]
+        field, dip, residual, (float(b_w[0]), float(b_w[1]), float(b_w[2])))

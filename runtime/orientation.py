@@ -14,10 +14,13 @@ and (optionally) magnetometer samples into ``q_world_imu`` (Hamilton
    projected onto the horizontal is compared with a reference direction; the
    signed angle ``θ`` to it is corrected by ``min(1, yaw_gain_per_s·dt)·θ``
    about world ẑ only. Skipped (``mag_rejected``) without a field, on a
-   :class:`~pluto.runtime.magcal.MagnetometerMonitor` anomaly, or when the
-   horizontal field is below ``min_horizontal_field_ut``. The field may come
-   at a lower rate than the IMU (``mag_ut=None`` in between): the correction
-   and the monitor use the time since the previous field sample.
+   :class:`~pluto.runtime.magcal.MagnetometerMonitor` anomaly (the monitor
+   is given the estimate after steps 1–2 for its dip and vector tests), or
+   when the horizontal field is below ``min_horizontal_field_ut``. With a
+   monitor the reference direction is the horizontal part of its reference
+   vector (the fitted Earth field in this filter's world frame). The field
+   may come at a lower rate than the IMU (``mag_ut=None`` in between): the
+   correction and the monitor use the time since the previous field sample.
 
 4. *Gyro bias* (Mahony et al. 2008's integral term, which LaValle's filter
    lacks): the correction rotation applied in steps 2–3, taken into the IMU
@@ -33,13 +36,17 @@ and (optionally) magnetometer samples into ``q_world_imu`` (Hamilton
    residual's estimate otherwise absorbs head-motion errors).
 
 *Initialisation*: the first valid sample (not integrated) sets the tilt from
-the accelerometer (shortest arc from ``â`` to ẑ). With a usable field the yaw makes its
-horizontal part point along world +x (magnetic north) and that is the
-reference; otherwise the yaw stays arbitrary and the reference is captured,
-in the current frame, at the first usable field. After a magnetometer
-recalibration (monitor ``epoch`` changes) the reference is re-captured the
-same way, so the estimate does not jump. For ``init_duration_us`` both gains
-are ``init_gain_per_s`` (``initialising`` is set).
+the accelerometer (shortest arc from ``â`` to ẑ). With a usable field (the
+monitor's magnitude test only: the yaw is not known yet) the yaw makes its
+horizontal part point along the reference direction, or along world +x
+(magnetic north), which then becomes the reference (also the monitor's,
+:meth:`~pluto.runtime.magcal.MagnetometerMonitor.capture_reference`);
+otherwise the yaw stays arbitrary and the reference is captured, in the
+current frame, at the first usable field (a monitor calibrating itself
+brings its own, fitted in this frame). After a recalibration without a
+reference vector the reference is re-captured the same way, so the estimate
+does not jump. For ``init_duration_us`` both gains are ``init_gain_per_s``
+(``initialising`` is set).
 
 *Bad input* (all counted): ``dt_us <= 0`` (duplicate or out of order) skips
 the sample; a NaN/inf in gyro or accel skips the sample and carries its
@@ -68,25 +75,29 @@ F64 = NDArray[np.float64]
 class OrientationSettings:
     """Gains (fraction of the error removed per second), thresholds, limits.
 
-    Tilt gain 1 /s: 1 s time constant, steady tilt error ≈ residual gyro bias /
-    gain (0.06° for a 0.001 rad/s residual). Yaw gain 0.2 /s: slower, since the
-    indoor field is noisier than gravity. The rejection threshold 0.5 m/s²
-    keeps head accelerations beyond ~0.05 g out of the tilt correction. The
-    first second runs both corrections at 10 /s to converge fast. ``max_dt_us``
-    50 ms = 25 samples at 500 Hz: longer gaps are clamped. Bias time constant
-    60 s: long against the 1 s / 5 s correction loops (overdamped, the loops
-    do not ring) and against walking accelerations that leak into the tilt
-    reference, short against the warm-up (the bias moves ~0.002 °/s per s
-    early on: ~0.1 °/s lag, ~0.1° of tilt at gain 1 /s); the 10 °/s limit
-    is above the ±3 °/s of a low-cost gyro.
+    Tilt gain 0.5 /s: 2 s time constant, steady tilt error ≈ residual gyro bias
+    / gain (0.1° for a 0.001 rad/s residual). The rejection threshold 0.2 m/s²
+    keeps head accelerations beyond ~0.02 g out of the tilt correction (a
+    walking head's accelerations tilt the reference by up to a few degrees;
+    with gain 1 /s and 0.5 m/s² they cost the default synthetic set ~0.3° of
+    tilt RMS more). Yaw gain 0.05 /s: 20 s, slow, since the indoor field is
+    noisier than gravity (a 2 µT disturbance turns a 16 µT horizontal field by
+    7°) and a calibrated gyro drifts little over 20 s; the loop averages the
+    field over the head's headings and the room. The first second runs both
+    corrections at 10 /s to converge fast. ``max_dt_us`` 50 ms = 25 samples at
+    500 Hz: longer gaps are clamped. Bias time constant 60 s: long against the
+    2 s tilt loop (overdamped) and against walking accelerations that leak
+    into the tilt reference, the yaw loop damped (ζ ≈ 0.9), short against the
+    warm-up (the bias moves ~0.002 °/s per s early on); the 10 °/s limit is
+    above the ±3 °/s of a low-cost gyro.
     """
 
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
-    tilt_gain_per_s: float = 1.0
-    yaw_gain_per_s: float = 0.2
+    tilt_gain_per_s: float = 0.5
+    yaw_gain_per_s: float = 0.05
     init_gain_per_s: float = 10.0
     init_duration_us: int = 1_000_000
-    accel_rejection_m_s2: float = 0.5
+    accel_rejection_m_s2: float = 0.2
     min_horizontal_field_ut: float = 2.0
     max_dt_us: int = 50_000
     bias_time_constant_s: float = 60.0
@@ -135,7 +146,7 @@ class OrientationFilter:
     """Gyro integration with accelerometer tilt and magnetometer yaw correction.
 
     ``mag_monitor``: given, ``mag_ut`` passed to :meth:`step` is *raw* and goes
-    through the monitor (calibration + anomaly, fed with this filter's up
+    through the monitor (calibration + anomaly, fed with this filter's
     estimate); absent, ``mag_ut`` must already be calibrated and is never
     flagged anomalous. :meth:`step` returns ``q`` (list ``[w, x, y, z]``),
     which the next call overwrites.
@@ -171,7 +182,6 @@ class OrientationFilter:
         self._mag_us = 0
         self._since_init_us = 0
         self._ref: tuple[float, float] | None = None
-        self._epoch = -1
 
     def step(
         self, dt_us: int, gyro_rad_s: Sequence[float], accel_m_s2: Sequence[float],
@@ -238,15 +248,14 @@ class OrientationFilter:
         self._mag_us += dt_us
         if mag_ut is not None:
             mag_dt_us, self._mag_us = self._mag_us, 0
-            up = (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
-            field = self._usable_field(mag_dt_us, mag_ut, up)
+            field = self._usable_field(mag_dt_us, mag_ut, (w, x, y, z))
             if field is not None:
                 hx, hy = self._horizontal(w, x, y, z, field)
                 nh = math.sqrt(hx * hx + hy * hy)
                 if nh < s.min_horizontal_field_ut:
                     self.mag_rejected = True
                 elif self._ref is None:
-                    self._ref = (hx / nh, hy / nh)
+                    self._capture(hx / nh, hy / nh, (w, x, y, z))
                 else:
                     rx, ry = self._ref
                     self.yaw_error_rad = math.atan2(hx * ry - hy * rx, hx * rx + hy * ry)
@@ -276,20 +285,28 @@ class OrientationFilter:
         return q
 
     def _usable_field(
-        self, dt_us: int, mag_ut: Sequence[float], up_imu: tuple[float, float, float]
+        self, dt_us: int, mag_ut: Sequence[float], q: tuple[float, float, float, float] | None
     ) -> Sequence[float] | None:
-        """Calibrated field if usable for yaw, else None (sets the mag flags)."""
+        """Calibrated field if usable for yaw, else None (sets the mag flags and, with a
+        monitor, the yaw reference: the horizontal direction of its reference vector)."""
         mon = self.mag_monitor
         if mon is None:
             self.mag_rejected = False
             return mag_ut
-        usable = mon.step(dt_us, mag_ut, up_imu)
+        usable = mon.step(dt_us, mag_ut, q)
         self.mag_anomaly = mon.anomaly
-        if mon.epoch != self._epoch:
-            self._epoch = mon.epoch
-            self._ref = None  # recalibrated: re-capture the reference in the current frame
+        ref = mon.reference_world_ut
+        nh = math.hypot(ref[0], ref[1]) if ref is not None else 0.0
+        self._ref = (ref[0] / nh, ref[1] / nh) if ref is not None and nh > 0.0 else None
         self.mag_rejected = not usable
         return mon.mag_ut if usable else None
+
+    def _capture(self, hx: float, hy: float, q: tuple[float, float, float, float]) -> None:
+        """Take the unit horizontal field ``(hx, hy)`` (world, at attitude ``q``) as the
+        yaw reference (and the monitor's reference vector)."""
+        mon = self.mag_monitor
+        if mon is None or mon.capture_reference(q):
+            self._ref = (hx, hy)
 
     @staticmethod
     def _horizontal(
@@ -315,14 +332,17 @@ class OrientationFilter:
             w, x, y = w * n, x * n, y * n
         self.tilt_error_rad = 0.0
         if mag_ut is not None:
-            field = self._usable_field(dt_us, mag_ut, (ux, uy, uz))
+            field = self._usable_field(dt_us, mag_ut, None)  # yaw unknown: magnitude test only
             if field is not None:
                 hx, hy = self._horizontal(w, x, y, z, field)
                 if math.hypot(hx, hy) >= self.settings.min_horizontal_field_ut:
-                    psi = -math.atan2(hy, hx)  # rotate about ẑ so the field points along +x
+                    # rotate about ẑ so the field points along the reference (or +x)
+                    rx, ry = self._ref if self._ref is not None else (1.0, 0.0)
+                    psi = math.atan2(ry, rx) - math.atan2(hy, hx)
                     dw, dz = math.cos(0.5 * psi), math.sin(0.5 * psi)
                     w, x, y, z = dw * w - dz * z, dw * x - dz * y, dw * y + dz * x, dw * z + dz * w
-                    self._ref = (1.0, 0.0)
+                    if self._ref is None:
+                        self._capture(1.0, 0.0, (w, x, y, z))
                 else:
                     self.mag_rejected = True
         self.q[:] = [w, x, y, z]

@@ -315,8 +315,11 @@ def _off_head(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) ->
         off = float(rng.uniform(30.0, 60.0))
         windows.append((t0, t0 + h1, t0 + h1 + off, t0 + h1 + off + h2))
     codes = {"rest": ACTIVITIES.index("rest"), "handling": ACTIVITIES.index("handling")}
+
+    def g(x: float) -> int:
+        return min(plan.n, round(x * GRID_HZ))
+
     for doff, rest_s, don, end in windows:
-        g = lambda x: min(plan.n, round(x * GRID_HZ))  # noqa: E731
         plan.activity[g(doff) : g(rest_s)] = codes["handling"]
         plan.activity[g(rest_s) : g(don)] = codes["rest"]
         plan.activity[g(don) : g(end)] = codes["handling"]

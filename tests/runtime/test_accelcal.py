@@ -49,6 +49,13 @@ def test_quiet_blocks_keep_only_still_unaccelerated_blocks() -> None:
     assert np.allclose(means.mean(axis=0), [0.0, -G, 0.0], atol=0.01)
 
 
+def test_quiet_blocks_of_a_strongly_biased_part_are_kept() -> None:
+    rng = np.random.default_rng(10)
+    bias = 0.06 * G * np.array([1.0, -1.0, 1.0])  # 60 mg per axis: |‖a‖ − g| ≈ 0.6 m/s²
+    biased = np.array([0.0, -G, 0.0]) + bias + 0.02 * rng.standard_normal((1000, 3))
+    assert len(quiet_blocks(biased, block_samples=50)) == 20
+
+
 def test_refusals_name_the_problem() -> None:
     rng = np.random.default_rng(9)
     with pytest.raises(AccelCalibrationError, match="expected"):

@@ -75,28 +75,28 @@ def test_known_bias_per_temperature_is_recovered_within_tolerance() -> None:
 def test_ici_calibrates_only_once_the_intersection_is_tight() -> None:
     rng = np.random.default_rng(2)
     c = cal.TemperatureCalibrator()
-    gyro, accel, grav = still_samples(rng, 30.0, 4000)
-    # width <= 2·Γ·σ/√n < 0.01 °/s needs n > ~3600: not at the 2000 scale ...
-    feed(c, 30.0, gyro[:2000], accel[:2000], grav)
+    gyro, accel, grav = still_samples(rng, 30.0, 1000)
+    # width <= 2·Γ·σ/√n < 0.02 °/s needs n > ~900: not at the 500 scale ...
+    feed(c, 30.0, gyro[:500], accel[:500], grav)
     assert gyro_state(c, 30.0) == 0
     assert not c.table.gyro.calibrated.any()
     assert np.all(c.table.gyro.curve == 0.0)  # nothing calibrated: zero bias
-    # ... but at the 4000 scale
-    feed(c, 30.0, gyro[2000:], accel[2000:], grav)
+    # ... but at the 1000 scale
+    feed(c, 30.0, gyro[500:], accel[500:], grav)
     assert gyro_state(c, 30.0) == 1
-    # four times the noise is still too wide at 4000 samples
+    # four times the noise is still too wide at 1000 samples
     noisy = cal.TemperatureCalibrator()
-    feed(noisy, 30.0, *still_samples(rng, 30.0, 4000, noise_scale=4.0))
+    feed(noisy, 30.0, *still_samples(rng, 30.0, 1000, noise_scale=4.0))
     assert gyro_state(noisy, 30.0) == 0
 
 
 def test_ici_restarts_a_bin_whose_data_are_not_stationary() -> None:
     rng = np.random.default_rng(3)
     c = cal.TemperatureCalibrator()
-    gyro, accel, grav = still_samples(rng, 30.0, 2000)
+    gyro, accel, grav = still_samples(rng, 30.0, 1000)
     shifted = (np.asarray(gyro) + math.radians(0.1)).tolist()  # a jump of ~1/1.5 σ
-    feed(c, 30.0, gyro[:1000], accel[:1000], grav)
-    feed(c, 30.0, shifted[1000:], accel[1000:], grav)  # the 2000-mean leaves the interval
+    feed(c, 30.0, gyro[:500], accel[:500], grav)
+    feed(c, 30.0, shifted[500:], accel[500:], grav)  # the 1000-mean leaves the interval
     assert c.gyro_bins.restarts == 1
     assert gyro_state(c, 30.0) == 0
 
@@ -145,8 +145,10 @@ def test_extrapolation_policies() -> None:
     # too few bins (or too narrow a span) for a line: hold
     few = table_with_bins(cal.DEFAULT_CALIBRATION_SETTINGS, [20.0, 22.0])
     assert np.allclose(lookup(few, 30.0), [0.22, -0.44, 0.5], atol=1e-12)
-    narrow = table_with_bins(cal.DEFAULT_CALIBRATION_SETTINGS, [20.0, 20.5, 21.0, 21.5])
-    assert np.allclose(lookup(narrow, 30.0), [0.215, -0.43, 0.5], atol=1e-12)
+    narrow = table_with_bins(cal.DEFAULT_CALIBRATION_SETTINGS, [20.0, 20.5])
+    assert np.allclose(lookup(narrow, 30.0), [0.205, -0.41, 0.5], atol=1e-12)
+    three = table_with_bins(cal.DEFAULT_CALIBRATION_SETTINGS, [20.0, 20.5, 21.0])  # 1 °C
+    assert np.allclose(lookup(three, 30.0), [0.30, -0.60, 0.5], atol=1e-12)
 
 
 def test_out_of_range_and_invalid_temperatures_are_clamped_and_counted() -> None:

@@ -77,7 +77,7 @@ def test_monitor_counts_non_finite_field_and_treats_bad_dt_as_zero() -> None:
     cal = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0,
                                 math.radians(72.0))
     mon = magcal.MagnetometerMonitor(calibration=cal)
-    up = (0.0, 0.0, 1.0)
+    up = (1.0, 0.0, 0.0, 0.0)  # level: the IMU's z is up
     assert not mon.step(10_000, [math.nan, 0.0, 0.0], up)
     assert not mon.step(10_000, [0.0, math.inf, 0.0], up)
     assert mon.nonfinite_count == 2

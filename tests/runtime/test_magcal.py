@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -109,10 +110,9 @@ def run_monitor(
     """Step the monitor over ``q [N, 4]`` with a world-frame disturbance ``[N, 3]``."""
     b_imu = rotation.rotate_inverse(q, B_WORLD_UT + disturbance_ut)
     raw = raw_field(b_imu, rng).tolist()
-    up = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0])).tolist()
     log: dict[str, list[float]] = {"anomaly": [], "usable": [], "recalibrating": []}
-    for m, u in zip(raw, up, strict=True):
-        log["usable"].append(monitor.step(DT_US, m, u))
+    for m, qi in zip(raw, q.tolist(), strict=True):
+        log["usable"].append(monitor.step(DT_US, m, qi))
         log["anomaly"].append(monitor.anomaly)
         log["recalibrating"].append(monitor.recalibrating)
     return {k: np.asarray(v) for k, v in log.items()}
@@ -145,9 +145,13 @@ def test_magnitude_check_works_without_an_up_direction() -> None:
     assert all(flags) and monitor.field_error_ut > 6.0
 
 
+FAST = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
+                       collect_min_step_ut=0.5)  # 8 s collections
+
+
 def test_persistent_anomaly_triggers_recalibration() -> None:
     rng = np.random.default_rng(16)
-    settings = magcal.DEFAULT_MAGCAL_SETTINGS
+    settings = FAST
     q = head_motion(25.0)
     d_world = np.array([12.0, 16.0, 0.0])  # 20 µT, present from 2 s on
     dist = np.zeros((len(q), 3))
@@ -162,6 +166,9 @@ def test_persistent_anomaly_triggers_recalibration() -> None:
     assert monitor.calibration is not None
     assert abs(monitor.calibration.field_ut - np.linalg.norm(B_WORLD_UT + d_world)) < 1.0
     assert np.all(np.abs(np.asarray(monitor.calibration.hard_iron_ut) - HARD_IRON_UT) < 1.5)
+    # the attitude-aided refit knows the new field as a vector: the yaw reference
+    assert monitor.reference_world_ut is not None
+    assert np.allclose(monitor.reference_world_ut, B_WORLD_UT + d_world, atol=1.0)
 
 
 def test_transient_anomaly_does_not_recalibrate_and_planar_collection_retries() -> None:
@@ -173,12 +180,12 @@ def test_transient_anomaly_does_not_recalibrate_and_planar_collection_retries() 
     run_monitor(monitor, q, dist, rng)
     assert monitor.recalibrations == 0 and not monitor.anomaly
     # no calibration and a level head turning about yaw only: fits are refused, kept trying
-    fresh = magcal.MagnetometerMonitor()
+    fresh = magcal.MagnetometerMonitor(FAST)
     psi = np.arange(12 * RATE_HZ) * 0.02
     flat = rotation.from_euler_zyx(psi, 0.0 * psi, 0.0 * psi)
     log = run_monitor(fresh, flat, np.zeros((len(flat), 3)), rng)
     assert not log["usable"].any() and fresh.failed_fits >= 2
-    assert "planar" in fresh.last_fit_error and fresh.recalibrating
+    assert "attitudes too alike" in fresh.last_fit_error and fresh.recalibrating
 
 
 def test_settings_are_validated() -> None:
@@ -186,3 +193,68 @@ def test_settings_are_validated() -> None:
         magcal.MagCalSettings(min_samples=5)
     with pytest.raises(PlutoError):
         magcal.MagCalSettings(recalibrate_after_us=0)
+
+
+def test_attitude_aided_fit_recovers_hard_iron_and_the_world_field_on_a_cap() -> None:
+    rng = np.random.default_rng(19)
+    q = head_motion(60.0)[::10]  # looking around: a cap of field directions
+    raw = raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng)
+    cal = magcal.fit_hard_iron_attitude(raw, q, np.linalg.inv(SOFT_IRON))
+    assert np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT).max() < 0.3
+    assert cal.field_world_ut is not None
+    assert np.abs(np.asarray(cal.field_world_ut) - B_WORLD_UT).max() < 0.3
+    assert cal.dip_rad is not None and abs(cal.dip_rad - DIP_RAD) < math.radians(0.5)
+    assert cal.residual_ut < 1.0
+    # a stretch of disturbed samples drops out of the fit (robust weights)
+    disturbed = raw.copy()
+    disturbed[100:160] += [0.0, 15.0, 0.0]
+    robust = magcal.fit_hard_iron_attitude(disturbed, q, np.linalg.inv(SOFT_IRON))
+    assert np.abs(np.asarray(robust.hard_iron_ut) - HARD_IRON_UT).max() < 0.5
+    with pytest.raises(magcal.MagCalibrationError, match="attitudes too alike"):
+        magcal.fit_hard_iron_attitude(raw, np.tile(q[0], (len(q), 1)))  # held still
+    with pytest.raises(magcal.MagCalibrationError, match="expected"):
+        magcal.fit_hard_iron_attitude(raw, q[:-1])
+
+
+def vector_calibration() -> magcal.MagCalibration:
+    return magcal.MagCalibration(tuple(HARD_IRON_UT.tolist()),  # type: ignore[arg-type]
+                                 tuple(np.linalg.inv(SOFT_IRON).ravel().tolist()),  # type: ignore[arg-type]
+                                 FIELD_UT, DIP_RAD, 0.0, tuple(B_WORLD_UT.tolist()))  # type: ignore[arg-type]
+
+
+def test_vector_test_catches_a_heading_only_disturbance() -> None:
+    q = head_motion(10.0)
+    dist = np.zeros((len(q), 3))
+    # 8 µT horizontal, across the horizontal field: |B| +0.6 µT, dip −2°, heading +27°
+    dist[300:600] = [0.0, 8.0, 0.0]
+    dist[700:900] = [0.0, 3.0, 0.0]  # 3 µT: below the tolerances
+    without = dataclasses.replace(vector_calibration(), field_world_ut=None)
+    scalar = run_monitor(magcal.MagnetometerMonitor(calibration=without), q, dist,
+                         np.random.default_rng(20))
+    assert not scalar["anomaly"].any()  # magnitude and dip tests miss it
+    monitor = magcal.MagnetometerMonitor(calibration=vector_calibration())
+    log = run_monitor(monitor, q, dist, np.random.default_rng(20))
+    assert log["anomaly"][300:600].all() and not log["usable"][300:600].any()
+    clean = np.ones(len(q), dtype=bool)
+    clean[300 : 600 + RATE_HZ] = False
+    assert not log["anomaly"][clean].any()
+    assert monitor.heading_error_ut == pytest.approx(0.0, abs=1.5)
+
+
+def test_refinement_improves_a_first_calibration_in_place() -> None:
+    settings = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
+                                     fit_samples=400, refine_interval_us=5_000_000,
+                                     collect_min_step_ut=0.5, reference_field_ut=FIELD_UT)
+    hard = HARD_IRON_UT + np.array([2.0, -2.0, 1.0])  # 3 µT off
+    off = dataclasses.replace(vector_calibration(), hard_iron_ut=tuple(hard.tolist()))
+    monitor = magcal.MagnetometerMonitor(settings, off)
+    epoch = monitor.epoch
+    log = run_monitor(monitor, head_motion(20.0), np.zeros((20 * RATE_HZ, 3)),
+                      np.random.default_rng(21))
+    assert monitor.refinements >= 2 and monitor.epoch == epoch and monitor.recalibrations == 0
+    assert monitor.calibration is not None
+    assert np.abs(np.asarray(monitor.calibration.hard_iron_ut) - HARD_IRON_UT).max() < 0.5
+    assert not log["anomaly"][-10 * RATE_HZ :].any()  # the 3 µT offset flagged now and then
+    fixed = magcal.MagnetometerMonitor(dataclasses.replace(settings, refine_interval_us=0), off)
+    run_monitor(fixed, head_motion(20.0), np.zeros((20 * RATE_HZ, 3)), np.random.default_rng(21))
+    assert fixed.refinements == 0 and fixed.calibration == off

@@ -133,6 +133,22 @@ def test_magnetic_anomaly_suspends_yaw_correction() -> None:
     assert np.abs(heading_error_rad(plain[window], q[window])).max() > math.radians(5.0)
 
 
+def test_a_reference_vector_from_the_calibration_sets_the_yaw_frame() -> None:
+    rng = np.random.default_rng(25)
+    q, gyro, accel, mag = rotating_head(20.0, rng, np.zeros(3))
+    turn = rotation.from_axis_angle(UP, np.array(math.radians(30.0)))
+    identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    cal = magcal.MagCalibration((0.0, 0.0, 0.0), identity, 52.0, math.radians(72.0), 0.0,
+                                tuple(rotation.rotate(turn, B_WORLD_UT).tolist()))
+    monitor = magcal.MagnetometerMonitor(calibration=cal)
+    out = orientation.OrientationFilter(mag_monitor=monitor).run(
+        np.full(len(q), DT_US), gyro, accel, mag)
+    heading = np.degrees(heading_error_rad(out, q))  # north is where the reference says
+    assert np.abs(heading - 30.0).max() < 1.5  # from the first sample on
+    assert monitor.reference_world_ut == list(cal.field_world_ut or ())
+    assert not monitor.anomaly and monitor.vector_error_ut < 2.0
+
+
 def test_agrees_with_x_io_fusion_on_the_same_data() -> None:
     imufusion = pytest.importorskip("imufusion")
     rng = np.random.default_rng(24)

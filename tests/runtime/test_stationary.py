@@ -58,6 +58,14 @@ def test_head_turns_and_steady_rotation_are_rejected() -> None:
     assert not any(run(StillnessGate(), gyro, tilted))
 
 
+def test_an_uncalibrated_part_at_rest_passes_despite_its_bias() -> None:
+    # 60 mg on every axis (the top of a low-cost part's range): |‖a‖ − g| ≈ 0.6 m/s²
+    gyro, accel = rest(1000, np.random.default_rng(6))
+    biased = accel + 0.06 * G * np.array([1.0, -1.0, 1.0])
+    assert abs(np.linalg.norm(biased.mean(axis=0)) - G) > 0.6
+    assert sum(run(StillnessGate(), gyro, biased)) == 3
+
+
 def test_linear_acceleration_is_rejected() -> None:
     gyro, accel = rest(2500, np.random.default_rng(3))
     t = np.arange(2500) * DT_US * 1e-6

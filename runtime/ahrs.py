@@ -1,0 +1,140 @@
+"""The firmware's attitude path: stillness → temperature table → orientation, per sample.
+
+Owns :class:`Ahrs`, the composition the 500 Hz task runs on every raw IMU
+sample (DESIGN.md §2):
+
+1. :class:`~pluto.runtime.stationary.StillnessGate` judges the raw sample's
+   0.5 s block; every sample of a still block goes to the
+   :class:`~pluto.runtime.calibration.TemperatureCalibrator` (``learn``
+   on). Its *gyro* bins are the table applied below; its accelerometer bins
+   (only the bias along the resting headset's gravity is observable) stay
+   private: the applied accelerometer bins are given (e.g. from
+   :func:`~pluto.runtime.accelcal.fit_accel_bias`, which sees the bias
+   across gravity too).
+2. :meth:`~pluto.runtime.calibration.BiasTable.apply` calibrates the sample
+   by its temperature (interpolated between calibrated bins, extrapolated
+   outside them by the table's policy).
+3. :class:`~pluto.runtime.orientation.OrientationFilter` (with a
+   :class:`~pluto.runtime.magcal.MagnetometerMonitor` for the raw field,
+   when the settings have magnetometer settings) turns it into ``q_world_imu``.
+
+*Hand-off*: when a bin calibrates, the table is exact at the current
+temperature (it was measured there, at rest), so the filter's online
+gyro-bias estimate (the residual after the table) restarts from zero.
+
+Accumulating a still block (250 samples) is done in :meth:`Ahrs.step` at the
+block's end (``learn_inline``) or, for a scheduler that runs it as the
+calibration task, by :meth:`Ahrs.absorb_block` when ``block_pending``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from pluto.runtime.calibration import (
+    DEFAULT_CALIBRATION_SETTINGS,
+    BiasTable,
+    CalibrationSettings,
+    SensorTable,
+    TemperatureCalibrator,
+)
+from pluto.runtime.magcal import (
+    DEFAULT_MAGCAL_SETTINGS,
+    MagCalibration,
+    MagCalSettings,
+    MagnetometerMonitor,
+)
+from pluto.runtime.orientation import (
+    DEFAULT_ORIENTATION_SETTINGS,
+    OrientationFilter,
+    OrientationSettings,
+)
+from pluto.runtime.stationary import DEFAULT_STILLNESS_SETTINGS, StillnessGate, StillnessSettings
+
+
+@dataclass(frozen=True)
+class AhrsSettings:
+    """The parts' settings; ``magnetometer=None`` runs without a field (yaw from the gyro).
+
+    ``learn``: run the stillness gate and the calibrator (off: apply the
+    given table as is); ``learn_inline``: accumulate a still block inside
+    :meth:`Ahrs.step` (off: the caller runs :meth:`Ahrs.absorb_block`).
+    """
+
+    orientation: OrientationSettings = DEFAULT_ORIENTATION_SETTINGS
+    stillness: StillnessSettings = DEFAULT_STILLNESS_SETTINGS
+    calibration: CalibrationSettings = DEFAULT_CALIBRATION_SETTINGS
+    magnetometer: MagCalSettings | None = field(default=DEFAULT_MAGCAL_SETTINGS)
+    learn: bool = True
+    learn_inline: bool = True
+
+
+DEFAULT_AHRS_SETTINGS = AhrsSettings()
+
+
+class Ahrs:
+    """Raw IMU sample in, ``q_world_imu`` out (module docstring).
+
+    ``gyro_table``: the gyro bins to start from (e.g. from flash; a fresh
+    empty one by default), filled in place while learning; ``accel_table``:
+    the accelerometer bins applied (empty: raw accelerometer);
+    ``mag_calibration``: the monitor's starting calibration (None: it
+    calibrates itself from the first ~90 s of head motion). Inspectable:
+    ``table`` (the applied :class:`BiasTable`), ``calibrator``, ``gate``,
+    ``filter``, ``monitor`` (or None), ``table_updates``.
+    """
+
+    def __init__(
+        self, settings: AhrsSettings = DEFAULT_AHRS_SETTINGS,
+        gyro_table: SensorTable | None = None, accel_table: SensorTable | None = None,
+        mag_calibration: MagCalibration | None = None,
+    ) -> None:
+        self.settings = settings
+        cs = settings.calibration
+        gyro = gyro_table if gyro_table is not None else SensorTable(cs)
+        accel = accel_table if accel_table is not None else SensorTable(cs)
+        self.table = BiasTable(cs, gyro=gyro, accel=accel)
+        # the calibrator writes the shared gyro bins and its own (unused) accel bins
+        self.calibrator = TemperatureCalibrator(cs, BiasTable(cs, gyro=gyro))
+        self.gate = StillnessGate(settings.stillness)
+        ms = settings.magnetometer
+        self.monitor = MagnetometerMonitor(ms, mag_calibration) if ms is not None else None
+        self.filter = OrientationFilter(settings.orientation, self.monitor)
+        self.block_pending = False
+        self.table_updates = 0
+
+    def step(
+        self, dt_us: int, temperature_c: float, gyro_rad_s: Sequence[float],
+        accel_m_s2: Sequence[float], mag_ut: Sequence[float] | None = None,
+    ) -> list[float]:
+        """One raw sample: ``dt_us`` since the previous one, temperature °C, gyro
+        ``[3]`` rad/s, accel ``[3]`` m/s², raw field ``[3]`` µT or None (IMU frame).
+
+        Returns the filter's ``q`` ``[w, x, y, z]`` (overwritten by the next call).
+        The field is ignored when the settings have no magnetometer.
+        """
+        if self.settings.learn and self.gate.step(dt_us, temperature_c, gyro_rad_s, accel_m_s2):
+            self.block_pending = True
+            if self.settings.learn_inline:
+                self.absorb_block()
+        g, a = self.table.apply(temperature_c, gyro_rad_s, accel_m_s2)
+        return self.filter.step(dt_us, g, a, mag_ut if self.monitor is not None else None)
+
+    def absorb_block(self) -> bool:
+        """Feed the gate's last still block to the calibrator; True if the table changed.
+
+        A no-op unless ``block_pending``. On a change the filter's online bias
+        estimate restarts (module docstring).
+        """
+        if not self.block_pending:
+            return False
+        self.block_pending = False
+        gate, changed = self.gate, False
+        for t, g, a in zip(gate.block_temperature_c, gate.block_gyro_rad_s,
+                           gate.block_accel_m_s2, strict=True):
+            changed = self.calibrator.accumulate(t, g, a) or changed
+        if changed:
+            self.table_updates += 1
+            self.filter.gyro_bias_rad_s[:] = [0.0, 0.0, 0.0]
+        return changed
