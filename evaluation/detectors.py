@@ -91,7 +91,7 @@ def int8_kernel_fn(bundle_dir: Path) -> tuple[LogitFn, int]:
     bundle = load_bundle(bundle_dir)
     interp = Int8Interpreter(bundle.payload, batch=256)
     window = int(interp.input_info.shape[0])
-    return lambda x: np.asarray(interp.run(x), np.float32), window
+    return lambda x: np.asarray(interp.run(x)[0], np.float32), window
 
 
 def labels_from_logits(logits: F32) -> NDArray[np.int8]:

@@ -17,137 +17,96 @@ Stable interface (the int8 quantiser, the ONNX exporter and training build on it
 
 TCN (Bai et al. 2018): residual blocks of 2 × [causal dilated Conv1d → ReLU],
 a 1×1 Conv1d on the skip path when the channel count changes, residual Add,
-ReLU. Causality is an explicit left zero pad of ``(k-1)·d`` samples before each
-convolution (``F.pad`` → ONNX ``Pad``; the exporter folds it into the ``Conv``
-node's ``pads`` attribute, so the graph is plain Conv/Add/Relu). No weight norm,
+ReLU. Causality: each convolution is zero-padded by ``(k-1)·d`` and its last
+``(k-1)·d`` outputs are sliced off (:class:`CausalConv1d`) — the same as a left
+pad; the exporter folds ``Conv`` + ``Slice`` into one ``Conv(pads=[(k-1)·d, 0])``,
+so the graph is plain Transpose/Conv/Add/Relu/Gather/Gemm. No weight norm,
 no batch norm: every op maps directly onto an int8 kernel. The head takes the
 last time step and applies ``Linear(C, 2)`` (ONNX Gemm/MatMul).
 Receptive field = ``1 + 2·(k-1)·Σd``; the constructor refuses a receptive
 field smaller than the window it is built for (``window_samples``).
 
-Sizes are frozen settings dataclasses, one per architecture, with two presets
-each (:data:`PRESETS`): ``"default"`` fits a Cortex-M class MCU at 10 Hz (TCN
-≈ 28 k weights → ≈ 28 KB int8 flash, ≤ 4 KB per activation tensor), ``"paper"``
-is close to the paper's training table (TCN ≈ 1.4 M weights in 4 blocks, CNN
-≈ 2.7 M in 5, LSTM ≈ 1.9 M in 4 layers, LogitLSTM ≈ 0.04 M in 3 layers).
-:func:`build` makes a model from a name, a preset and overrides;
+Sizes and presets live in :mod:`pluto.export.model_settings` (re-exported
+here). :func:`build` makes a model from a name, a preset and overrides;
 :func:`settings_from_dict` rebuilds settings saved in a run's ``config.json``.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+import itertools
+from dataclasses import asdict, fields, replace
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from pluto.export.model_settings import (
+    DEFAULT_CNN,
+    DEFAULT_LOGIT_LSTM,
+    DEFAULT_LSTM,
+    DEFAULT_TCN,
+    IN_CHANNELS,
+    NUM_CLASSES,
+    PAPER_CNN,
+    PAPER_LOGIT_LSTM,
+    PAPER_LSTM,
+    PAPER_TCN,
+    PRESETS,
+    CNNSettings,
+    LogitLSTMSettings,
+    LSTMSettings,
+    ModelSettings,
+    TCNSettings,
+)
 from pluto.runtime.errors import ConfigError
 
-NUM_CLASSES = 2
-IN_CHANNELS = 3
-
-
-def _check_positive(owner: str, **values: int) -> None:
-    for name, value in values.items():
-        if not isinstance(value, int) or value < 1:
-            raise ConfigError(f"{owner}.{name}={value!r}: expected an int >= 1")
-
-
-# ----------------------------------------------------------------------------- settings
-
-
-@dataclass(frozen=True)
-class TCNSettings:
-    """TCN size: ``channels`` C per block, ``kernel_size`` k, one block per dilation."""
-
-    channels: int = 32
-    kernel_size: int = 3
-    dilations: tuple[int, ...] = (1, 2, 4, 8, 16)
-    in_channels: int = IN_CHANNELS
-    num_classes: int = NUM_CLASSES
-
-    def __post_init__(self) -> None:
-        _check_positive("TCNSettings", channels=self.channels, kernel_size=self.kernel_size,
-                        in_channels=self.in_channels, num_classes=self.num_classes)
-        if not self.dilations or any(not isinstance(d, int) or d < 1 for d in self.dilations):
-            raise ConfigError(f"TCNSettings.dilations={self.dilations!r}: expected ints >= 1")
-
-    @property
-    def receptive_field(self) -> int:
-        """Samples that influence the last output: ``1 + 2·(k-1)·Σd``."""
-        return 1 + 2 * (self.kernel_size - 1) * sum(self.dilations)
-
-
-@dataclass(frozen=True)
-class CNNSettings:
-    """CNN baseline: one [Conv1d → ReLU → MaxPool(2)] block per entry of ``channels``."""
-
-    channels: tuple[int, ...] = (16, 32, 32)
-    kernel_size: int = 5
-    hidden: int = 32
-    in_channels: int = IN_CHANNELS
-    num_classes: int = NUM_CLASSES
-
-    def __post_init__(self) -> None:
-        _check_positive("CNNSettings", kernel_size=self.kernel_size, hidden=self.hidden,
-                        in_channels=self.in_channels, num_classes=self.num_classes)
-        if not self.channels or any(not isinstance(c, int) or c < 1 for c in self.channels):
-            raise ConfigError(f"CNNSettings.channels={self.channels!r}: expected ints >= 1")
-
-
-@dataclass(frozen=True)
-class LSTMSettings:
-    """Stacked LSTM baseline on the raw window: ``num_layers`` × ``hidden``."""
-
-    hidden: int = 32
-    num_layers: int = 2
-    in_channels: int = IN_CHANNELS
-    num_classes: int = NUM_CLASSES
-
-    def __post_init__(self) -> None:
-        _check_positive("LSTMSettings", hidden=self.hidden, num_layers=self.num_layers,
-                        in_channels=self.in_channels, num_classes=self.num_classes)
-
-
-@dataclass(frozen=True)
-class LogitLSTMSettings:
-    """Pluto stage 2: LSTM over the TCN's logits, ``num_layers`` × ``hidden``."""
-
-    hidden: int = 16
-    num_layers: int = 2
-    num_classes: int = NUM_CLASSES
-
-    def __post_init__(self) -> None:
-        _check_positive("LogitLSTMSettings", hidden=self.hidden, num_layers=self.num_layers,
-                        num_classes=self.num_classes)
-
-
-ModelSettings = TCNSettings | CNNSettings | LSTMSettings | LogitLSTMSettings
-
-DEFAULT_TCN = TCNSettings()
-PAPER_TCN = TCNSettings(channels=200, kernel_size=5, dilations=(1, 2, 4, 8))
-DEFAULT_CNN = CNNSettings()
-PAPER_CNN = CNNSettings(channels=(64, 128, 256, 256, 512), kernel_size=5, hidden=1024)
-DEFAULT_LSTM = LSTMSettings()
-PAPER_LSTM = LSTMSettings(hidden=256, num_layers=4)
-DEFAULT_LOGIT_LSTM = LogitLSTMSettings()
-PAPER_LOGIT_LSTM = LogitLSTMSettings(hidden=44, num_layers=3)
-
-PRESETS: dict[str, dict[str, ModelSettings]] = {
-    "tcn": {"default": DEFAULT_TCN, "paper": PAPER_TCN},
-    "cnn": {"default": DEFAULT_CNN, "paper": PAPER_CNN},
-    "lstm": {"default": DEFAULT_LSTM, "paper": PAPER_LSTM},
-    "logit_lstm": {"default": DEFAULT_LOGIT_LSTM, "paper": PAPER_LOGIT_LSTM},
-}
+__all__ = [
+    "CNN", "DEFAULT_CNN", "DEFAULT_LOGIT_LSTM", "DEFAULT_LSTM", "DEFAULT_TCN", "IN_CHANNELS",
+    "NUM_CLASSES", "PAPER_CNN", "PAPER_LOGIT_LSTM", "PAPER_LSTM", "PAPER_TCN", "PRESETS", "TCN",
+    "WINDOW_MODELS", "CNNSettings", "LSTMSettings", "LogitLSTM", "LogitLSTMSettings",
+    "LogitLSTMStep", "ModelSettings", "TCNSettings", "WindowLSTM", "WindowModel", "build",
+    "build_from_settings", "count_parameters", "settings_for", "settings_from_dict",
+    "settings_to_dict",
+]
 
 
 # ----------------------------------------------------------------------------- TCN
 
 
+class CausalConv1d(nn.Conv1d):
+    """Conv1d zero-padded by ``p = (k-1)·d`` on both sides, the last ``p`` outputs dropped.
+
+    Equal to a left pad of ``p`` (causal): output ``t`` sees inputs ``t-p … t``.
+    In ONNX this is ``Conv(pads=[p, p])`` + ``Slice``, which the exporter folds
+    into a single ``Conv(pads=[p, 0])``. ``[B, C_in, T] -> [B, C_out, T]``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int,
+                 dilation: int = 1) -> None:
+        self.causal_pad = (kernel_size - 1) * dilation
+        super().__init__(in_channels, out_channels, kernel_size, dilation=dilation,
+                         padding=self.causal_pad)
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = super().forward(x)
+        return y[:, :, : -self.causal_pad] if self.causal_pad else y
+
+
+class WindowModel(nn.Module):
+    """Base of the window models: ``forward`` and :meth:`last_logits` give the same logits.
+
+    ``forward`` is the reference graph (what ONNX exports and the MCU runs);
+    ``last_logits`` may compute only what the output needs (training speed).
+    """
+
+    def last_logits(self, accel_window: Tensor) -> Tensor:
+        """Logits ``[B, 1, 2]`` equal to ``forward`` (up to float rounding)."""
+        return self(accel_window)
+
+
 class TemporalBlock(nn.Module):
-    """One residual block: 2 × [left pad (k-1)·d → Conv1d(dilation d) → ReLU], skip, Add, ReLU.
+    """One residual block: 2 × [causal dilated Conv1d → ReLU], 1×1 skip conv if needed, Add, ReLU.
 
     ``[B, C_in, T] -> [B, C_out, T]``.
     """
@@ -155,25 +114,32 @@ class TemporalBlock(nn.Module):
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int,
                  dilation: int) -> None:
         super().__init__()
-        self.pad = (kernel_size - 1) * dilation
-        self.conv1 = nn.Conv1d(in_channels, out_channels, kernel_size, dilation=dilation)
-        self.conv2 = nn.Conv1d(out_channels, out_channels, kernel_size, dilation=dilation)
+        self.conv1 = CausalConv1d(in_channels, out_channels, kernel_size, dilation)
+        self.conv2 = CausalConv1d(out_channels, out_channels, kernel_size, dilation)
         self.downsample = (nn.Conv1d(in_channels, out_channels, 1)
                            if in_channels != out_channels else None)
 
     def forward(self, x: Tensor) -> Tensor:
-        y = F.relu(self.conv1(F.pad(x, (self.pad, 0))))
-        y = F.relu(self.conv2(F.pad(y, (self.pad, 0))))
+        y = F.relu(self.conv1(x))
+        y = F.relu(self.conv2(y))
         skip = x if self.downsample is None else self.downsample(x)
         return F.relu(y + skip)
 
 
-class TCN(nn.Module):
+class TCN(WindowModel):
     """Temporal convolutional network: ``accel_window [B, T, 3] -> logits [B, 1, 2]``.
 
     ``window_samples`` T is only checked against the receptive field (raises
     :class:`ConfigError` if ``receptive_field < window_samples``); the network
     itself accepts any T.
+
+    :meth:`last_logits` is the same function evaluated only where the last
+    output depends on it (≈ 3.5× fewer MACs for the default size): block b
+    with dilation d_b needs its input only at samples ``T-1 - j·d_b``, so it
+    runs as an undilated causal conv on that subsampled sequence, and its
+    second conv is strided by ``d_{b+1}/d_b`` (only the last step in the last
+    block). It needs each dilation to divide the next; otherwise it falls
+    back to ``forward``.
     """
 
     def __init__(self, in_channels: int = IN_CHANNELS, channels: int = DEFAULT_TCN.channels,
@@ -208,11 +174,35 @@ class TCN(nn.Module):
         last = self.features(accel_window)[:, :, -1]
         return self.head(last).unsqueeze(1)
 
+    def last_logits(self, accel_window: Tensor) -> Tensor:
+        dil = self.settings.dilations
+        if any(b % a for a, b in itertools.pairwise(dil)):
+            return self(accel_window)
+        k = self.settings.kernel_size
+        x = accel_window.transpose(1, 2)
+        u = x[:, :, (x.shape[2] - 1) % dil[0]::dil[0]]  # samples T-1 - j·d_0, oldest first
+        for b, block in enumerate(self.blocks):
+            assert isinstance(block, TemporalBlock)
+            r = dil[b + 1] // dil[b] if b + 1 < len(dil) else 0  # 0: last step only
+            v = F.relu(F.conv1d(F.pad(u, (k - 1, 0)), block.conv1.weight, block.conv1.bias))
+            vp = F.pad(v, (k - 1, 0))
+            if r:
+                o = (u.shape[2] - 1) % r
+                y = F.conv1d(vp[:, :, o:], block.conv2.weight, block.conv2.bias, stride=r)
+                skip = u[:, :, o::r]
+            else:
+                y = F.conv1d(vp[:, :, -k:], block.conv2.weight, block.conv2.bias)
+                skip = u[:, :, -1:]
+            if block.downsample is not None:
+                skip = block.downsample(skip)
+            u = F.relu(F.relu(y) + skip)
+        return self.head(u[:, :, -1]).unsqueeze(1)
+
 
 # ----------------------------------------------------------------------------- baselines
 
 
-class CNN(nn.Module):
+class CNN(WindowModel):
     """Plain conv stack: per block Conv1d('same') → ReLU → MaxPool(2); global average pool;
     Linear → ReLU → Linear. ``[B, T, 3] -> [B, 1, 2]`` (T ≥ 2^blocks)."""
 
@@ -235,7 +225,7 @@ class CNN(nn.Module):
         return self.head(F.relu(self.fc(x))).unsqueeze(1)
 
 
-class WindowLSTM(nn.Module):
+class WindowLSTM(WindowModel):
     """Stacked LSTM over the window's samples; last hidden state → Linear.
 
     ``[B, T, 3] -> [B, 1, 2]``; stateless across windows (fresh zero state per call).
@@ -292,7 +282,8 @@ class LogitLSTM(nn.Module):
             bias = getattr(self.lstm, f"bias_ih_l{layer}") + getattr(self.lstm,
                                                                      f"bias_hh_l{layer}")
             gates = x @ w_ih.t() + h[layer] @ w_hh.t() + bias
-            i, f, g, o = gates.chunk(4, dim=1)
+            n = self.settings.hidden  # constant slices: no Shape/Div ops in the ONNX graph
+            i, f, g, o = (gates[:, k * n:(k + 1) * n] for k in range(4))
             c_new = torch.sigmoid(f) * c[layer] + torch.sigmoid(i) * torch.tanh(g)
             h_new = torch.sigmoid(o) * torch.tanh(c_new)
             hs.append(h_new)
@@ -355,7 +346,8 @@ def settings_from_dict(name: str, data: dict[str, Any]) -> ModelSettings:
         raise ConfigError(f"{name} settings {data!r}: {exc}") from None
 
 
-def build_from_settings(settings: ModelSettings, window_samples: int = 100) -> nn.Module:
+def build_from_settings(settings: ModelSettings, window_samples: int = 100
+                        ) -> WindowModel | LogitLSTM:
     """The untrained module for ``settings`` (TCN checks its receptive field vs the window)."""
     if isinstance(settings, TCNSettings):
         return TCN(settings.in_channels, settings.channels, settings.kernel_size,
@@ -368,7 +360,7 @@ def build_from_settings(settings: ModelSettings, window_samples: int = 100) -> n
 
 
 def build(name: str, preset: str = "default", window_samples: int = 100,
-          **overrides: Any) -> nn.Module:
+          **overrides: Any) -> WindowModel | LogitLSTM:
     """``build("tcn")``, ``build("tcn", "paper")``, ``build("cnn", channels=(8, 8))`` …"""
     return build_from_settings(settings_for(name, preset, **overrides), window_samples)
 

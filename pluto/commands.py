@@ -56,6 +56,27 @@ def add_all(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_info)
 
+    p = sub.add_parser("train", help="train a motion detector (torch; the 'train' extra)")
+    p.add_argument("--model", choices=["tcn", "cnn", "lstm", "pluto"], default="pluto")
+    p.add_argument(
+        "--data", type=Path, required=True, help="dataset root with md/train and md/test"
+    )
+    p.add_argument("--out", type=Path, required=True, help="run folder, e.g. runs/NAME")
+    p.add_argument("--epochs", type=int, default=None, help="at most this many epochs")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--preset", choices=["default", "paper"], default="default")
+    p.add_argument("--tcn-run", type=Path, default=None, help="pluto: reuse this run's TCN")
+    p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("export", help="ONNX fp32/int8, MCU payload, C header, model report")
+    p.add_argument("run", type=Path, help="run folder written by pluto train")
+    p.add_argument("--out", type=Path, required=True, help="artifacts folder, e.g. artifacts/NAME")
+    p.add_argument("--data", type=Path, default=None, help="dataset (default: the run's)")
+    p.add_argument("--force", action="store_true", help="replace an existing artifacts folder")
+    p.set_defaults(func=cmd_export)
+
     p = sub.add_parser("eval", help="paper metrics, tracking-failure drift, report + figures")
     p.add_argument("--data", type=Path, required=True, help="dataset root (raw/ + md/, test split)")
     p.add_argument("--artifacts", type=Path, default=None, help="folder written by pluto export")
@@ -149,6 +170,44 @@ def cmd_info(args: argparse.Namespace) -> int:
     else:
         print(info.format_table(infos))
         print(info.LEGEND)
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from pluto.export.train import train
+
+    result = train(
+        args.model,
+        args.data,
+        args.out,
+        epochs=args.epochs,
+        max_minutes=args.max_minutes,
+        seed=args.seed,
+        preset=args.preset,
+        tcn_run=args.tcn_run,
+        progress=_progress(),
+        overwrite=args.force,
+    )
+    figures = ", ".join(
+        f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+        for k, v in result.final.items()
+        if not isinstance(v, dict | list)
+    )
+    print(f"wrote {result.run_dir}/ ({args.model}): {figures}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from pluto.export.pipeline import export_run
+
+    s = export_run(
+        args.run, args.out, data_root=args.data, overwrite=args.force, progress=_progress()
+    )
+    for name in sorted(s.files):
+        print(f"  {s.files[name]}")
+    if s.report is not None:
+        print(s.report.get("summary_line", ""))
+    print(f"wrote {s.out_dir}/")
     return 0
 
 

@@ -1,52 +1,121 @@
 """``pluto demo``: the whole product on the embedded defaults, in one go.
 
-Stages run in data-flow order; each one that exists today runs for real, and
-the ones that later issues add are listed as not built yet, so the demo
-never pretends. Nothing needs hardware, a network or a GPU.
+Stages in data-flow order: synthetic recordings → train Pluto (TCN + logit
+LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
+report) → [firmware simulation and hardware-in-the-loop replay slot in here
+when they are built] → evaluation report. Nothing needs hardware, a network
+or a GPU. Everything goes under ``out`` (replaced on each run).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from pluto.recordings import info
 from pluto.recordings.synth.generate import write_dataset
 from pluto.recordings.synth.profile import SynthSettings
 
-# Default demo set: the paper's 4 subjects (3 train, 1 test), 8 minutes in all.
-DEMO_SETTINGS = SynthSettings(subjects=4, minutes=8.0)
-QUICK_SETTINGS = SynthSettings(subjects=2, minutes=1.0)
+
+@dataclass(frozen=True)
+class DemoSettings:
+    """Sizes and budgets of a demo run."""
+
+    synth: SynthSettings
+    train_minutes: float
+    epochs: int | None
+    sequences: int
+
+
+# The paper's 4 subjects (3 train, 1 test), 8 minutes in all; 3 minutes of training.
+DEMO = DemoSettings(
+    SynthSettings(subjects=4, minutes=8.0), train_minutes=3.0, epochs=None, sequences=16
+)
+QUICK = DemoSettings(
+    SynthSettings(subjects=2, minutes=1.0), train_minutes=0.3, epochs=1, sequences=4
+)
 
 NOT_BUILT = (
-    ("train + export", "TCN/CNN/LSTM/Pluto training, ONNX fp32/int8, MCU payload (issue 4)"),
-    ("firmware simulation", "cycle-counted MCU simulation of the firmware (later issue)"),
-    ("hardware-in-the-loop", "CAN/serial replay into the device emulator (later issue)"),
-    ("evaluation", "paper metrics, navigation under tracking failure, report (issue 5)"),
+    ("firmware simulation", "cycle-counted MCU simulation of the firmware (not built yet)"),
+    ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
 )
 
 
+def _stage(k: int, text: str) -> float:
+    print(f"[{k}/6] {text}", flush=True)
+    return time.perf_counter()
+
+
 def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True) -> dict[str, Path]:
-    """Run every built stage into ``out``; returns the paths written, by name."""
+    """Run every stage into ``out``; returns the paths written, by name."""
+    from pluto.evaluation import navigation
+    from pluto.evaluation.run import evaluate
+    from pluto.export.pipeline import export_run
+    from pluto.export.train import train
+
     out = Path(out)
-    base = QUICK_SETTINGS if quick else DEMO_SETTINGS
-    settings = SynthSettings(subjects=base.subjects, minutes=base.minutes, seed=seed)
+    d = QUICK if quick else DEMO
+    settings = SynthSettings(subjects=d.synth.subjects, minutes=d.synth.minutes, seed=seed)
     written: dict[str, Path] = {}
 
-    print(
-        f"[1/5] synthetic recordings: {settings.subjects} subjects, {settings.minutes:g} min, "
-        f"seed {seed} (synthetic data)"
+    t0 = _stage(
+        1,
+        f"synthetic recordings: {settings.subjects} subjects, {settings.minutes:g} "
+        f"min, seed {seed} (synthetic data)",
     )
-    start = time.perf_counter()
     data = write_dataset(out / "data", settings, overwrite=True, progress=progress)
     written["dataset"] = data
-    print(f"      wrote {data}/ in {time.perf_counter() - start:.1f} s")
+    print(f"      {data}/ in {time.perf_counter() - t0:.1f} s")
     print(info.format_table(info.dataset_info(data)))
 
-    for k, (name, what) in enumerate(NOT_BUILT, start=2):
-        print(f"[{k}/5] {name}: not built yet — {what}")
+    t0 = _stage(2, f"train Pluto (TCN, then the logit LSTM), budget {d.train_minutes:g} min")
+    result = train(
+        "pluto",
+        data,
+        out / "runs" / "pluto",
+        max_minutes=d.train_minutes,
+        epochs=d.epochs,
+        seed=seed,
+        progress=progress,
+        overwrite=True,
+    )
+    written["run"] = result.run_dir
+    print(f"      {result.run_dir}/ in {time.perf_counter() - t0:.0f} s")
 
+    t0 = _stage(3, "export: ONNX fp32 + int8, MCU payload, C header, model report")
+    exp = export_run(result.run_dir, out / "artifacts" / "pluto", overwrite=True, progress=progress)
+    written["artifacts"] = exp.out_dir
+    print(f"      {exp.out_dir}/ in {time.perf_counter() - t0:.0f} s")
+
+    for k, (name, what) in enumerate(NOT_BUILT, start=4):
+        print(f"[{k}/6] {name}: {what}")
+
+    t0 = _stage(6, "evaluation: paper metrics, tracking-failure drift, report + figures")
+    rep = evaluate(
+        data,
+        out / "artifacts",
+        out / "report",
+        navigation.StfSettings(sequences=d.sequences, seed=seed),
+    )
+    written["report"] = out / "report"
+    print(f"      {out / 'report'}/ in {time.perf_counter() - t0:.0f} s")
+
+    print("\nkey figures (synthetic data, test subject " + rep.subject + "):")
+    for det in rep.detectors:
+        c = det.classification
+        print(f"  {det.name:22s} accuracy {c.accuracy:.3f}  F1 {c.f1:.3f}")
+    for row in rep.drift:
+        print(f"  drift {row.condition:16s} {row.mean_pct:7.2f} % (σ {row.std_pct:.2f})")
+    if exp.report is not None:
+        t = exp.report["totals"]
+        print(
+            f"  int8 TCN: flash {t['flash_bytes']['total']:,} B, activation RAM "
+            f"{t['activation_ram_bytes']['total']:,} B, {t['macs_per_inference']:,} MACs"
+        )
     print("\nwritten:")
     for name, path in written.items():
         print(f"  {name:10s} {path}/")
+    for p in sorted((out / "report").glob("*")):
+        print(f"             {p}")
     return written

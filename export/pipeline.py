@@ -1,0 +1,128 @@
+"""``pluto export``: a training run → everything the headset team flashes and checks.
+
+For a run folder written by ``pluto train``:
+
+1. ONNX fp32 of every stage, checked against torch (:mod:`onnx_export`);
+2. for a TCN (a ``tcn`` or ``pluto`` run): int8 by static post-training
+   quantisation with onnxruntime, calibrated on training windows
+   (:mod:`quantize`), ``tcn_int8.onnx``;
+3. the MCU payload built from that int8 model — blob, C header and
+   ``manifest.json`` with SHA-256 of every artefact (:mod:`payload`);
+4. the parity report fp32 vs int8 and reference kernels vs onnxruntime on the
+   test subject's windows, and the model report (parameters, MACs, flash,
+   peak RAM, estimated cycles per MCU profile) as ``model_report.md/json``.
+
+CNN and LSTM baselines are exported in fp32 only (the payload format covers
+the TCN's Conv/Add/Relu/Gemm layers). Everything is written into a temporary
+folder and renamed into place when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pluto.recordings import atomic
+
+CALIBRATION_WINDOWS = 4096
+PARITY_STRIDE_S = 0.01
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence stdout and the root logger's warnings for the duration."""
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        root.setLevel(level)
+
+
+@dataclass(frozen=True)
+class ExportSummary:
+    """Where things went and the headline figures."""
+
+    out_dir: Path
+    files: dict[str, Path]
+    fp32: dict[str, Any]
+    report: dict[str, Any] | None
+
+
+def export_run(
+    run_dir: Path,
+    out_dir: Path,
+    *,
+    data_root: Path | None = None,
+    calibration_windows: int = CALIBRATION_WINDOWS,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> ExportSummary:
+    """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
+    from pluto.export import onnx_export, runs
+    from pluto.export.payload import build_payload, write_bundle
+    from pluto.export.quantize import quantize_int8
+    from pluto.export.report import compare_with_ort, model_report, parity, write_report
+    from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    config = runs.load_config(run_dir)
+    data = Path(data_root or config["data_root"])
+    with atomic.output_dir(out_dir, overwrite=overwrite) as tmp:
+        fp32 = onnx_export.export_fp32(run_dir, tmp)
+        files: dict[str, Path] = {}
+        report: dict[str, Any] | None = None
+        if (tmp / "tcn.onnx").is_file():
+            window = int(config["windows"]["window_samples"])
+            splits = make_splits(data, with_test=False)
+            pick = np.linspace(
+                0, len(splits.train) - 1, min(calibration_windows, len(splits.train))
+            )
+            calib = splits.train.x(pick.round().astype(np.int64))
+            with _quiet():  # onnxruntime.quantization prints calibration chatter
+                q = quantize_int8(tmp / "tcn.onnx", tmp / "tcn_int8.onnx", calib)
+            build = build_payload(q.path)
+            test_recs = read_recordings(data, "test")
+            stride = max(1, round(PARITY_STRIDE_S * float(config["windows"].get("rate_hz", 500))))
+            test = WindowSet(
+                test_recs, [window_ends(len(r), window, stride) for r in test_recs], window
+            )
+            idx = np.arange(len(test))
+            x, y = test.x(idx), test.y(idx)
+            acc = parity(tmp / "tcn.onnx", q.path, x, y)
+            exact = compare_with_ort(q.path, build, x, labels=y)
+            accuracy = {
+                **acc,
+                "kernel_accuracy": exact["kernel_accuracy"],
+                "data": "test split of " + str(data),
+            }
+            report = model_report(
+                build.payload,
+                accuracy=accuracy,
+                exactness={k: v for k, v in exact.items() if k != "tensors"},
+            )
+            md, js = write_report(tmp, report, stem="model_report")
+            write_bundle(
+                tmp,
+                build,
+                {
+                    "onnx_fp32": tmp / "tcn.onnx",
+                    "onnx_int8": q.path,
+                    "report_md": md,
+                    "report_json": js,
+                },
+            )
+        shutil.copy2(run_dir / "config.json", tmp / "run_config.json")
+        files.update({p.name: p for p in tmp.iterdir() if p.is_file()})
+    final = {k: out_dir / Path(v).name for k, v in files.items()}
+    return ExportSummary(out_dir, final, fp32, report)

@@ -1,0 +1,344 @@
+"""What we claim about an exported int8 detector: the model report and the checks behind it.
+
+* :func:`model_report` — per layer parameters, MACs, weight/bias/requant bytes
+  and activation bytes; totals: flash (the encoded payload: weights + biases +
+  requantisation parameters + tensor/layer tables + header), peak activation RAM
+  under a liveness-based buffer plan (:func:`memory_plan`, TFLM's greedy
+  planner: a tensor lives from the layer that writes it to the last layer that
+  reads it, so a residual block keeps its skip tensor alive), MACs per
+  inference, the accuracies passed in, and **estimated** cycles per inference
+  on each MCU profile (:func:`cycle_estimate`). :func:`report_markdown` renders it.
+* :func:`parity` — fp32 vs int8 ONNX on labelled windows.
+* :func:`compare_with_ort` — the reference kernels against onnxruntime's int8
+  model, every tensor, chained (each side on its own inputs) and isolated
+  (each layer on onnxruntime's inputs), counting mismatches and their size in LSB.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.export.payload import PayloadBuild
+from pluto.recordings.atomic import write_bytes
+from pluto.runtime import payload_format as pf
+from pluto.runtime.int8 import Int8Interpreter
+from pluto.runtime.mcu import PROFILES, McuProfile
+
+F32 = NDArray[np.float32]
+FLASH_BUDGET_BYTES = 256 * 1024  # issue 4 acceptance: the default TCN must fit these
+RAM_BUDGET_BYTES = 64 * 1024
+# Cost model constants (estimates, in int8-MAC equivalents / float ops / cycles):
+REQUANT_MAC_EQUIV = 6  # per conv/dense output: 64-bit multiply, rounding, zero point, clamp
+ADD_MAC_EQUIV = 8  # per residual-add element: two multiplies, sum, rounding, clamp
+QUANTIZE_FLOAT_OPS = 3  # per input element: divide, round, convert
+DEQUANTIZE_FLOAT_OPS = 2  # per output logit
+LAYER_OVERHEAD_CYCLES = 200  # per layer: call, loop set-up, pointer arithmetic
+
+
+@dataclass(frozen=True)
+class LayerCost:
+    """One layer's size and work: parameters, MACs, bytes; ``outputs`` elements written."""
+
+    name: str
+    kind: str
+    output_shape: tuple[int, ...]
+    parameters: int
+    macs: int
+    weight_bytes: int
+    bias_bytes: int
+    requant_bytes: int
+    activation_bytes: int
+    outputs: int
+    scratch_bytes: int
+
+
+def layer_costs(payload: pf.Payload) -> list[LayerCost]:
+    """Per-layer costs; conv scratch = CMSIS-NN's im2col buffer (2 columns of int16)."""
+    out = []
+    for layer in payload.layers:
+        t_out = payload.tensors[layer.output]
+        n_out = t_out.nbytes
+        if isinstance(layer, pf.Conv1D | pf.Dense):
+            w = layer.weights
+            c_out = w.shape[0]
+            per_output = int(np.prod(w.shape[1:]))
+            kind = "conv1d" if isinstance(layer, pf.Conv1D) else "dense"
+            scratch = 2 * 2 * per_output if isinstance(layer, pf.Conv1D) else 0
+            out.append(LayerCost(layer.name, kind, t_out.shape, w.size + c_out,
+                                 n_out * per_output, w.size, 4 * c_out, 8 * c_out, n_out, n_out,
+                                 scratch))
+        else:
+            kind = "add" if isinstance(layer, pf.Add) else "take_last"
+            out.append(LayerCost(layer.name, kind, t_out.shape, 0, 0, 0, 0, 0, n_out, n_out, 0))
+    return out
+
+
+@dataclass(frozen=True)
+class MemoryPlan:
+    """Activation arena: ``offsets`` tensor → (offset, bytes); sizes in bytes."""
+
+    arena_bytes: int
+    peak_live_bytes: int
+    peak_layer: str
+    offsets: dict[str, tuple[int, int]]
+    scratch_bytes: int
+    input_window_bytes: int
+
+    @property
+    def total_bytes(self) -> int:
+        return self.arena_bytes + self.scratch_bytes + self.input_window_bytes
+
+
+def memory_plan(payload: pf.Payload) -> MemoryPlan:
+    """Greedy by-size placement of tensor lifetimes (TFLM's ``GreedyMemoryPlanner``)."""
+    n = len(payload.layers)
+    first = {payload.input_tensor: -1}
+    last = {payload.output_tensor: n}
+    for k, layer in enumerate(payload.layers):
+        first.setdefault(layer.output, k)
+        for i in payload.inputs_of(layer):
+            last[i] = max(last.get(i, k), k)
+    life = {t: (first[t], last.get(t, first[t])) for t in first}
+    sizes = {t: payload.tensors[t].nbytes for t in life}
+    placed: list[tuple[int, int, int, int]] = []  # offset, size, first, last
+    offsets: dict[str, tuple[int, int]] = {}
+    for t in sorted(life, key=lambda t: (-sizes[t], life[t][0])):
+        lo, hi = life[t]
+        clashes = sorted((o, s) for o, s, a, b in placed if a <= hi and lo <= b)
+        offset = 0
+        for o, s in clashes:
+            if offset + sizes[t] <= o:
+                break
+            offset = max(offset, o + s)
+        placed.append((offset, sizes[t], lo, hi))
+        offsets[payload.tensors[t].name] = (offset, sizes[t])
+    live = [sum(sizes[t] for t, (a, b) in life.items() if a <= k <= b) for k in range(-1, n + 1)]
+    peak = int(np.argmax(live)) - 1
+    names = ["input", *(la.name for la in payload.layers), "output"]
+    scratch = max((c.scratch_bytes for c in layer_costs(payload)), default=0)
+    window = 4 * payload.tensors[payload.input_tensor].nbytes  # the float32 window
+    return MemoryPlan(max((o + s for o, s, _, _ in placed), default=0), max(live), names[peak + 1],
+                      offsets, scratch, window)
+
+
+def cycle_estimate(payload: pf.Payload, profile: McuProfile) -> dict[str, int]:
+    """Estimated cycles of one inference on ``profile`` (an estimate; see the constants)."""
+    costs = layer_costs(payload)
+    macs = sum(c.macs for c in costs)
+    requant = sum(c.outputs for c in costs if c.kind in ("conv1d", "dense"))
+    adds = sum(c.outputs for c in costs if c.kind == "add")
+    n_in = payload.tensors[payload.input_tensor].nbytes
+    n_out = payload.tensors[payload.output_tensor].nbytes
+    parts = {"macs": profile.mac_cycles(macs),
+             "requantization": profile.mac_cycles(requant * REQUANT_MAC_EQUIV),
+             "residual_adds": profile.mac_cycles(adds * ADD_MAC_EQUIV),
+             "input_output_conversion": profile.float_cycles(
+                 n_in * QUANTIZE_FLOAT_OPS + n_out * DEQUANTIZE_FLOAT_OPS),
+             "layer_overhead": LAYER_OVERHEAD_CYCLES * len(payload.layers),
+             "context_switch": profile.context_switch_cycles}
+    total = sum(parts.values())
+    return {**parts, "total": total, "time_us": profile.cycles_to_us(total),
+            "load_at_10hz_permille": total * 10 * 1000 // profile.clock_hz}
+
+
+def model_report(payload: pf.Payload, *, accuracy: Mapping[str, Any] | None = None,
+                 profiles: Iterable[McuProfile] | None = None,
+                 exactness: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The report as a JSON-ready dict (``accuracy``/``exactness`` are passed through)."""
+    costs = layer_costs(payload)
+    lay = pf.layout(payload)
+    plan = memory_plan(payload)
+    data = sum(sum(d.values()) for d in lay.data_per_layer)
+    flash = {"weights": sum(c.weight_bytes for c in costs),
+             "biases": sum(c.bias_bytes for c in costs),
+             "requant_params": sum(c.requant_bytes for c in costs),
+             "alignment_padding": sum(d["padding"] for d in lay.data_per_layer),
+             "tensor_table": lay.tensor_table, "layer_table": lay.layer_table,
+             "header": lay.header}
+    flash["total"] = sum(flash.values())
+    assert flash["total"] == lay.total and data == lay.total - lay.header - lay.tensor_table \
+        - lay.layer_table
+    chosen = list(profiles) if profiles is not None else list(PROFILES.values())
+    return {
+        "layers": [asdict(c) for c in costs],
+        "totals": {"parameters": sum(c.parameters for c in costs),
+                   "macs_per_inference": sum(c.macs for c in costs), "flash_bytes": flash,
+                   "activation_ram_bytes": {"arena": plan.arena_bytes,
+                                            "peak_live": plan.peak_live_bytes,
+                                            "peak_at": plan.peak_layer,
+                                            "conv_scratch": plan.scratch_bytes,
+                                            "input_window_float32": plan.input_window_bytes,
+                                            "total": plan.total_bytes},
+                   "arena_offsets": plan.offsets},
+        "budget": {"flash_bytes": FLASH_BUDGET_BYTES, "ram_bytes": RAM_BUDGET_BYTES,
+                   "fits": flash["total"] <= FLASH_BUDGET_BYTES
+                   and plan.total_bytes <= RAM_BUDGET_BYTES},
+        "accuracy": dict(accuracy or {}), "exactness": dict(exactness or {}),
+        "cycles_estimate": {p.name: {"clock_hz": p.clock_hz, **cycle_estimate(payload, p),
+                                     "fits_device": flash["total"] <= p.flash_bytes
+                                     and plan.total_bytes <= p.ram_bytes} for p in chosen},
+    }
+
+
+def report_markdown(report: Mapping[str, Any]) -> str:
+    """The report as Markdown tables."""
+    t = report["totals"]
+    rows = ["| layer | kind | output | params | MACs | weight B | bias B | requant B | act. B |",
+            "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    for c in report["layers"]:
+        rows.append(f"| {c['name']} | {c['kind']} | {'×'.join(map(str, c['output_shape']))} | "
+                    f"{c['parameters']} | {c['macs']:,} | {c['weight_bytes']} | "
+                    f"{c['bias_bytes']} | {c['requant_bytes']} | {c['activation_bytes']} |")
+    fl, ram, b = t["flash_bytes"], t["activation_ram_bytes"], report["budget"]
+    out = ["# int8 detector report", "", *rows, "",
+           f"**Parameters** {t['parameters']:,} · **MACs per inference** "
+           f"{t['macs_per_inference']:,}", "",
+           "**Flash** " + " + ".join(f"{k} {v:,}" for k, v in fl.items() if k != "total")
+           + f" = **{fl['total']:,} B**", "",
+           f"**Activation RAM** arena {ram['arena']:,} B (peak live {ram['peak_live']:,} B at "
+           f"{ram['peak_at']}) + conv scratch {ram['conv_scratch']:,} B + float32 input window "
+           f"{ram['input_window_float32']:,} B = **{ram['total']:,} B**", "",
+           f"Budget {b['flash_bytes'] // 1024} KiB flash / {b['ram_bytes'] // 1024} KiB RAM: "
+           f"**{'fits' if b['fits'] else 'DOES NOT FIT'}**", ""]
+    if report["accuracy"]:
+        out += ["## Accuracy", "", "| metric | value |", "|---|---:|",
+                *(f"| {k} | {v:.4f} |" if isinstance(v, float) else f"| {k} | {v} |"
+                  for k, v in report["accuracy"].items()), ""]
+    if report["exactness"]:
+        e = report["exactness"]
+        out += ["## onnxruntime int8 vs reference kernels", "",
+                f"{e.get('windows')} windows, rounding {e.get('rounding')}: "
+                f"{e.get('total_mismatches')} of {e.get('total_outputs')} int8 outputs differ "
+                f"(chained); isolated per layer: {e.get('isolated_mismatches')}; "
+                f"logits identical: {e.get('logits_identical')}", ""]
+    out += ["## Estimated cycles per inference (estimates, not measurements)", "",
+            "| MCU | MHz | MAC | requant | adds | I/O | overhead | total | µs | load @10 Hz |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, c in report["cycles_estimate"].items():
+        out.append(f"| {name} | {c['clock_hz'] / 1e6:g} | {c['macs']:,} | {c['requantization']:,}"
+                   f" | {c['residual_adds']:,} | {c['input_output_conversion']:,} | "
+                   f"{c['layer_overhead'] + c['context_switch']:,} | {c['total']:,} | "
+                   f"{c['time_us']:,} | {c['load_at_10hz_permille'] / 10:.1f} % |")
+    return "\n".join(out) + "\n"
+
+
+def write_report(out_dir: Path, report: Mapping[str, Any], stem: str = "report"
+                 ) -> tuple[Path, Path]:
+    """Write ``<stem>.md`` and ``<stem>.json`` atomically; returns both paths."""
+    md, js = Path(out_dir) / f"{stem}.md", Path(out_dir) / f"{stem}.json"
+    write_bytes(md, report_markdown(report).encode("utf-8"))
+    write_bytes(js, (json.dumps(report, indent=1, default=str) + "\n").encode("utf-8"))
+    return md, js
+
+
+def _session(model: Any, threads: int = 1) -> Any:
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    data = model if isinstance(model, bytes) else str(model)
+    return ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
+
+
+def ort_logits(model: Path, windows: NDArray[np.floating[Any]], batch: int = 1024) -> F32:
+    """onnxruntime logits ``[N, 1, K]`` of ``model`` on ``windows`` (single thread)."""
+    sess = _session(model)
+    name = sess.get_inputs()[0].name
+    out = [sess.run(None, {name: np.ascontiguousarray(windows[s:s + batch], np.float32)})[0]
+           for s in range(0, len(windows), batch)]
+    return np.concatenate(out).astype(np.float32)
+
+
+def parity(fp32_model: Path, int8_model: Path, windows: NDArray[np.floating[Any]],
+           labels: NDArray[np.integer[Any]] | None = None) -> dict[str, Any]:
+    """fp32 vs int8 on ``windows``: max/mean logit error, label agreement, accuracies."""
+    a, b = ort_logits(fp32_model, windows), ort_logits(int8_model, windows)
+    err = np.abs(a - b)
+    pa, pb = a.reshape(len(a), -1).argmax(1), b.reshape(len(b), -1).argmax(1)
+    out = {"windows": len(a), "max_abs_logit_error": float(err.max(initial=0.0)),
+           "mean_abs_logit_error": float(err.mean()) if err.size else 0.0,
+           "label_agreement": float((pa == pb).mean())}
+    if labels is not None:
+        out["fp32_accuracy"] = float((pa == labels).mean())
+        out["int8_accuracy"] = float((pb == labels).mean())
+        out["accuracy_loss_points"] = 100.0 * (out["fp32_accuracy"] - out["int8_accuracy"])
+    return out
+
+
+def _with_intermediates(int8_model: Path, build: PayloadBuild) -> tuple[bytes, list[str]]:
+    import onnx
+
+    model = onnx.load(str(int8_model))
+    first_q: dict[str, str] = {}
+    for node in model.graph.node:
+        if node.op_type == "QuantizeLinear":
+            first_q.setdefault(node.input[0], node.output[0])
+    names = [first_q[build.onnx_tensors[t.name]] for t in build.payload.tensors]
+    have = {o.name for o in model.graph.output}
+    for name in dict.fromkeys(names):
+        if name not in have:
+            model.graph.output.append(onnx.helper.make_tensor_value_info(
+                name, onnx.TensorProto.UINT8, None))
+    return model.SerializeToString(), names
+
+
+def compare_with_ort(int8_model: Path, build: PayloadBuild, windows: NDArray[np.floating[Any]],
+                     rounding: str | None = None, batch: int = 64,
+                     labels: NDArray[np.integer[Any]] | None = None) -> dict[str, Any]:
+    """Reference kernels vs onnxruntime's int8 model on ``windows``, per tensor and layer.
+
+    Returns mismatch counts (chained: both sides from the same float input;
+    isolated: each layer fed onnxruntime's own inputs), the largest difference
+    in LSB, whether the float logits are identical and, with ``labels``, the
+    reference kernels' accuracy.
+    """
+    data, names = _with_intermediates(int8_model, build)
+    sess = _session(data, threads=0)
+    in_name = sess.get_inputs()[0].name
+    out_names = [o.name for o in sess.get_outputs()]
+    p = build.payload
+    interp = Int8Interpreter(p, batch=batch, rounding=rounding)
+    chained = np.zeros((len(p.tensors), 2), np.int64)  # mismatches, max |diff|
+    isolated = np.zeros((len(p.layers), 2), np.int64)
+    max_logit = 0.0
+    correct = 0
+    for s in range(0, len(windows), batch):
+        x = np.ascontiguousarray(windows[s:s + batch], np.float32)
+        got = dict(zip(out_names, sess.run(None, {in_name: x}), strict=True))
+        ref = []
+        for name in names:  # ONNX uint8 [B, C, T] → payload int8 [B, T, C]
+            r = got[name].astype(np.int16) - 128
+            ref.append((r.transpose(0, 2, 1) if r.ndim == 3 else r).astype(np.int8))
+        logits, kept = interp.run(x, keep=True)
+        max_logit = max(max_logit, float(np.abs(logits - got[out_names[0]]).max()))
+        if labels is not None:
+            correct += int((logits.reshape(len(x), -1).argmax(1) == labels[s:s + batch]).sum())
+        for k, t in enumerate(p.tensors):
+            d = np.abs(kept[t.name].astype(np.int16) - ref[k])
+            chained[k] += (int((d > 0).sum()), 0)
+            chained[k, 1] = max(chained[k, 1], int(d.max(initial=0)))
+        for k, layer in enumerate(p.layers):
+            mine = interp.run_layer(k, [ref[i] for i in p.inputs_of(layer)])
+            d = np.abs(mine.astype(np.int16) - ref[layer.output])
+            isolated[k] += (int((d > 0).sum()), 0)
+            isolated[k, 1] = max(isolated[k, 1], int(d.max(initial=0)))
+    n = len(windows)
+    total = sum(n * t.nbytes for t in p.tensors)
+    return {"windows": n, "rounding": interp.rounding,
+            "tensors": [{"name": t.name, "outputs": n * t.nbytes, "mismatches": int(c[0]),
+                         "max_abs_lsb": int(c[1])}
+                        for t, c in zip(p.tensors, chained, strict=True)],
+            "layers_isolated": [{"name": la.name, "outputs": n * p.tensors[la.output].nbytes,
+                                 "mismatches": int(c[0]), "max_abs_lsb": int(c[1])}
+                                for la, c in zip(p.layers, isolated, strict=True)],
+            "total_outputs": total, "total_mismatches": int(chained[:, 0].sum()),
+            "isolated_mismatches": int(isolated[:, 0].sum()),
+            "max_abs_logit_diff": max_logit, "logits_identical": max_logit == 0.0,
+            **({"kernel_accuracy": correct / n} if labels is not None and n else {})}

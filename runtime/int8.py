@@ -1,0 +1,356 @@
+"""Integer reference kernels and the interpreter that runs an int8 payload, as the MCU will.
+
+Fixed-point arithmetic (gemmlowp/TFLM vocabulary):
+
+* :func:`quantize_multiplier` — TFLM's ``QuantizeMultiplier``: a real
+  multiplier M as a 31-bit mantissa ``multiplier`` ∈ [2^30, 2^31) and a
+  ``shift``, M = multiplier · 2^(shift − 31).
+* :func:`saturating_rounding_doubling_high_mul` and
+  :func:`rounding_divide_by_pot` — gemmlowp's primitives (round half up, then
+  round half away from zero).
+* :func:`requantize` — acc · M rounded to an integer in one of three modes:
+  ``"rne"`` (one rounding, ties to even: the payload's declared arithmetic),
+  ``"half_up"`` (one rounding, ties up: TFLM's ``TFLITE_SINGLE_ROUNDING`` /
+  CMSIS-NN's ``CMSIS_NN_USE_SINGLE_ROUNDING``) and ``"tflm"`` (the double
+  rounding SRDHM + RoundingDivideByPOT of TFLM's reference kernels and
+  CMSIS-NN's default build).
+
+Why ``"rne"``: onnxruntime's integer kernels (MLAS ``QLinearConv``, ``QGemm``,
+``QLinearAdd``) requantise in float32 — ``float(acc) · scale`` rounded to
+nearest even. When the scales are legalised by
+:func:`pluto.export.quantize.align_scales` (every conv/dense M on a 2^-16
+grid, every add ratio on a 2^-K grid, accumulators < 2^24) each float32
+operation ORT performs is exact, so ORT computes exactly round_half_even(acc·M)
+— which ``"rne"`` computes with integers only. The other two modes disagree
+with ORT on ties (``half_up``) and near ties (``tflm``); they are here to
+measure that, see the tests and ``bench/int8_latency.py``.
+
+Kernels take int8 activations ``[N, T, C]`` (time-major, channels last) and
+are vectorised over batch and time. Accumulation is exact integer arithmetic:
+the dot products run through float BLAS, which is exact because every product
+and every partial sum is an integer of magnitude below the layer's bound
+(< 2^24 for float32, checked at construction; float64 otherwise) — the same
+int32 accumulator value the MCU computes, in any summation order. Requantisation
+runs in int64. :class:`Int8Interpreter` allocates its activation and
+accumulator buffers once (TFLM's ``AllocateTensors``), then ``invoke``s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.runtime.errors import ConfigError, ModelArtifactError
+from pluto.runtime.payload_format import Add, Conv1D, Dense, Layer, Payload, TakeLast
+
+I8 = NDArray[np.int8]
+I64 = NDArray[np.int64]
+F32 = NDArray[np.float32]
+ROUNDING_MODES = ("rne", "half_up", "tflm")
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+TFLM_ADD_LEFT_SHIFT = 20  # TFLM's int8 Add pre-shift
+
+
+def quantize_multiplier(real: float) -> tuple[int, int]:
+    """TFLM ``QuantizeMultiplier``: ``real ≈ multiplier · 2^(shift − 31)``.
+
+    ``multiplier`` = round_half_away(q · 2^31) with q = frexp(real) ∈ [0.5, 1);
+    a multiplier that rounds to 2^31 becomes 2^30 with ``shift + 1``; shifts
+    below −31 flush to ``(0, 0)``.
+    """
+    if real == 0.0:
+        return 0, 0
+    q, shift = math.frexp(real)
+    q_fixed = int(math.copysign(math.floor(abs(q) * 2**31 + 0.5), q))
+    if abs(q_fixed) == 2**31:
+        q_fixed //= 2
+        shift += 1
+    if shift < -31:
+        return 0, 0
+    return q_fixed, shift
+
+
+def saturating_rounding_doubling_high_mul(a: I64, b: Any) -> I64:
+    """gemmlowp SRDHM: (a·b + nudge) / 2^31 truncated, i.e. round(a·b / 2^31) half up."""
+    a = np.asarray(a, np.int64)
+    b = np.asarray(b, np.int64)
+    ab = a * b
+    nudge = np.where(ab >= 0, 1 << 30, 1 - (1 << 30))
+    num = ab + nudge
+    high = np.where(num >= 0, num >> 31, -((-num) >> 31))  # C division truncates toward 0
+    return np.where((a == INT32_MIN) & (b == INT32_MIN), INT32_MAX, high)
+
+
+def rounding_divide_by_pot(x: I64, exponent: Any) -> I64:
+    """gemmlowp RoundingDivideByPOT: x / 2^exponent rounded half away from zero."""
+    x = np.asarray(x, np.int64)
+    exponent = np.asarray(exponent, np.int64)
+    mask = (np.int64(1) << exponent) - 1
+    remainder = x & mask
+    threshold = (mask >> 1) + (x < 0)
+    return (x >> exponent) + (remainder > threshold)
+
+
+def shift_right_rne(x: I64, n: Any) -> I64:
+    """x / 2^n rounded to nearest, ties to even (n >= 1), exactly, in int64."""
+    # With x = q·2^n + r: adding 2^(n-1) − 1 + (q & 1) carries into q exactly when
+    # r > 2^(n-1), or r = 2^(n-1) and q is odd — round half to even, in 4 integer ops.
+    x = np.asarray(x, np.int64)
+    n = np.asarray(n, np.int64)
+    odd = (x >> n) & 1
+    return (x + ((np.int64(1) << (n - 1)) - 1) + odd) >> n
+
+
+def requantize(acc: I64, multiplier: Any, shift: Any, rounding: str = "rne") -> I64:
+    """acc · multiplier · 2^(shift − 31) rounded per ``rounding`` (see the module docstring)."""
+    acc = np.asarray(acc, np.int64)
+    multiplier = np.asarray(multiplier, np.int64)
+    shift = np.asarray(shift, np.int64)
+    if rounding == "tflm":
+        left = np.maximum(shift, 0)
+        return rounding_divide_by_pot(
+            saturating_rounding_doubling_high_mul(acc << left, multiplier), np.maximum(-shift, 0))
+    total = 31 - shift
+    if rounding == "half_up":
+        return (acc * multiplier + (np.int64(1) << (total - 1))) >> total
+    if rounding == "rne":
+        return shift_right_rne(acc * multiplier, total)
+    raise ConfigError(f"rounding {rounding!r}: expected one of {ROUNDING_MODES}")
+
+
+def quantize(x: NDArray[np.floating[Any]], scale: float, zero_point: int) -> I8:
+    """ONNX QuantizeLinear as MLAS computes it: clamp(rint(x / scale) + zp) in float32.
+
+    The division is float32 (IEEE, correctly rounded), ties to even; NaN maps to −128.
+    """
+    lo, hi = np.float32(-128 - zero_point), np.float32(127 - zero_point)
+    v = np.asarray(x, np.float32) / np.float32(scale)
+    v = np.where(np.isnan(v), lo, np.clip(v, lo, hi))
+    return (np.rint(v).astype(np.int32) + zero_point).astype(np.int8)
+
+
+def dequantize(q: NDArray[np.integer[Any]], scale: float, zero_point: int) -> F32:
+    """ONNX DequantizeLinear: float32(q − zp) · scale."""
+    return (np.asarray(q, np.int32) - zero_point).astype(np.float32) * np.float32(scale)
+
+
+def accumulator_bound(weights: NDArray[np.int8], zero_point_in: int) -> int:
+    """Largest |Σ w·(x − zp)| any int8 input can produce (bias excluded)."""
+    span = max(zero_point_in + 128, 127 - zero_point_in)
+    w = np.abs(weights.astype(np.int64)).reshape(weights.shape[0], -1)
+    return int(w.sum(axis=1).max()) * span
+
+
+def _dot_dtype(bound: int) -> type[np.floating[Any]]:
+    if bound < 2**24:
+        return np.float32
+    if bound < 2**53:
+        return np.float64
+    raise ModelArtifactError(f"accumulator bound {bound} exceeds 2^53; no exact dot product")
+
+
+@dataclass(frozen=True)
+class TflmAddParams:
+    """TFLM int8 Add parameters derived from the three scales (``"tflm"`` rounding only)."""
+
+    multiplier_a: int
+    shift_a: int
+    multiplier_b: int
+    shift_b: int
+    multiplier_out: int
+    shift_out: int
+
+    @classmethod
+    def from_scales(cls, scale_a: float, scale_b: float, scale_out: float) -> TflmAddParams:
+        twice_max = 2.0 * max(scale_a, scale_b)
+        ma, sa = quantize_multiplier(scale_a / twice_max)
+        mb, sb = quantize_multiplier(scale_b / twice_max)
+        mo, so = quantize_multiplier(twice_max / ((1 << TFLM_ADD_LEFT_SHIFT) * scale_out))
+        return cls(ma, sa, mb, sb, mo, so)
+
+
+def _geometry(layer: Conv1D | Dense) -> tuple[I8, int, int, int]:
+    """Weights as ``[C_out, k, C_in]``, dilation, left and right padding."""
+    if isinstance(layer, Dense):
+        return layer.weights[:, None, :], 1, 0, 0
+    return layer.weights, layer.dilation, layer.pad_left, layer.pad_right
+
+
+def conv1d(x: I8, layer: Conv1D | Dense, zp_in: int, zp_out: int, rounding: str = "rne",
+           work: dict[str, NDArray[Any]] | None = None) -> I8:
+    """``Conv1D`` on ``[N, T, C_in]`` (or ``Dense`` on ``[N, C_in]``) → int8 output.
+
+    ``work`` (from :func:`conv_work`) holds preallocated buffers; without it the
+    buffers are allocated for this call.
+    """
+    dense = isinstance(layer, Dense)
+    w, d, pl, _ = _geometry(layer)
+    xt = x[:, None, :] if dense else x
+    if work is None:
+        work = conv_work(layer, xt.shape[0], xt.shape[1], zp_in)
+    k = w.shape[1]
+    xp, acc, tmp, taps = work["xp"], work["acc"], work["tmp"], work["taps"]
+    np.subtract(xt, xp.dtype.type(zp_in), out=xp[:, pl:pl + xt.shape[1]], dtype=xp.dtype)
+    t_out = acc.shape[1]
+    np.matmul(xp[:, 0:t_out], taps[0], out=acc)
+    for j in range(1, k):
+        np.matmul(xp[:, j * d:j * d + t_out], taps[j], out=tmp)
+        acc += tmp
+    total = acc.astype(np.int64) + layer.bias.astype(np.int64)
+    y = requantize(total, layer.multiplier, layer.shift, rounding) + zp_out
+    out = np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
+    return out[:, 0] if dense else out
+
+
+def conv_work(layer: Conv1D | Dense, batch: int, t_in: int, zp_in: int) -> dict[str, NDArray[Any]]:
+    """Buffers for :func:`conv1d`: zero-padded input, accumulators, per-tap weight matrices."""
+    w, d, pl, pr = _geometry(layer)
+    c_out, k, c_in = w.shape
+    pads = pl + pr
+    t_out = t_in + pads - (k - 1) * d
+    if t_out < 1:
+        raise ModelArtifactError(f"layer {layer.name!r}: output length {t_out} < 1")
+    dtype = _dot_dtype(accumulator_bound(layer.weights, zp_in))
+    taps = np.ascontiguousarray(w.transpose(1, 2, 0).astype(dtype))  # [k, C_in, C_out]
+    return {"xp": np.zeros((batch, t_in + pads, c_in), dtype),
+            "acc": np.empty((batch, t_out, c_out), dtype),
+            "tmp": np.empty((batch, t_out, c_out), dtype), "taps": taps}
+
+
+def add(a: I8, b: I8, layer: Add, zps: tuple[int, int, int], rounding: str = "rne",
+        tflm: TflmAddParams | None = None) -> I8:
+    """Residual ``Add`` of two int8 tensors; ``zps`` = (zp_a, zp_b, zp_out).
+
+    ``"tflm"`` rounding computes TFLM's int8 Add from ``tflm`` instead of the
+    payload's multipliers.
+    """
+    zp_a, zp_b, zp_out = zps
+    da = a.astype(np.int64) - zp_a
+    db = b.astype(np.int64) - zp_b
+    if rounding == "tflm":
+        if tflm is None:
+            raise ConfigError("tflm rounding of an Add needs TflmAddParams")
+        sa = requantize(da << TFLM_ADD_LEFT_SHIFT, tflm.multiplier_a, tflm.shift_a, "tflm")
+        sb = requantize(db << TFLM_ADD_LEFT_SHIFT, tflm.multiplier_b, tflm.shift_b, "tflm")
+        y = requantize(sa + sb, tflm.multiplier_out, tflm.shift_out, "tflm") + zp_out
+    else:
+        k = layer.shift
+        num = (np.int64(zp_out) << k) + layer.multiplier_a * da + layer.multiplier_b * db
+        if rounding == "rne":
+            y = shift_right_rne(num, k)
+        elif rounding == "half_up":
+            y = (num + (np.int64(1) << (k - 1))) >> k
+        else:
+            raise ConfigError(f"rounding {rounding!r}: expected one of {ROUNDING_MODES}")
+    return np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
+
+
+class Int8Interpreter:
+    """Runs a :class:`Payload` on float windows ``[N, T, C_in]`` → float logits ``[N, 1, K]``.
+
+    ``batch`` fixes the buffers' batch size (allocated once here); :meth:`run`
+    accepts any number of windows and feeds them in chunks of ``batch``.
+    ``rounding`` overrides the payload's (for measurement only). After a call,
+    :meth:`tensor` returns any tensor of the last chunk by name or index.
+    Raises :class:`ModelArtifactError` if the payload is inconsistent.
+    """
+
+    def __init__(self, payload: Payload, batch: int = 1, rounding: str | None = None) -> None:
+        self.payload = payload
+        self.rounding = payload.rounding if rounding is None else rounding
+        if self.rounding not in ROUNDING_MODES:
+            raise ConfigError(f"rounding {self.rounding!r}: expected one of {ROUNDING_MODES}")
+        if batch < 1:
+            raise ConfigError(f"batch={batch}: expected >= 1")
+        self.batch = batch
+        tensors = payload.tensors
+        self.names = {t.name: k for k, t in enumerate(tensors)}
+        self.buffers = [np.zeros((batch, *t.shape), np.int8) for t in tensors]
+        self._work: list[Any] = []
+        for layer in payload.layers:
+            self._work.append(self._prepare(layer))
+        self.input_info = tensors[payload.input_tensor]
+        self.output_info = tensors[payload.output_tensor]
+
+    def _prepare(self, layer: Layer) -> Any:
+        t = self.payload.tensors
+        ins = [t[i] for i in self.payload.inputs_of(layer)]
+        out = t[layer.output]
+        if isinstance(layer, Conv1D | Dense):
+            work = conv_work(layer, self.batch, ins[0].shape[0] if isinstance(layer, Conv1D)
+                             else 1, ins[0].zero_point)
+            expected = (work["acc"].shape[1], work["acc"].shape[2]) if isinstance(
+                layer, Conv1D) else (work["acc"].shape[2],)
+            if expected != out.shape:
+                raise ModelArtifactError(f"layer {layer.name!r}: output shape {out.shape}; "
+                                         f"the kernel gives {expected}")
+            return work
+        if isinstance(layer, Add):
+            if ins[0].shape != ins[1].shape or ins[0].shape != out.shape:
+                raise ModelArtifactError(f"layer {layer.name!r}: shapes {ins[0].shape}, "
+                                         f"{ins[1].shape} → {out.shape} do not match")
+            return TflmAddParams.from_scales(ins[0].scale, ins[1].scale, out.scale)
+        if isinstance(layer, TakeLast) and (out.shape != ins[0].shape[1:]
+                                            or out.scale != ins[0].scale
+                                            or out.zero_point != ins[0].zero_point):
+            raise ModelArtifactError(f"layer {layer.name!r}: TakeLast must keep C and quantisation")
+        return None
+
+    def tensor(self, key: str | int) -> I8:
+        """The int8 buffer of tensor ``key`` (name or index) after the last call."""
+        return self.buffers[self.names[key] if isinstance(key, str) else key]
+
+    def run_layer(self, index: int, inputs: list[I8], work: Any = None) -> I8:
+        """Layer ``index`` alone on int8 ``inputs`` (any batch size) → its int8 output."""
+        layer = self.payload.layers[index]
+        t = self.payload.tensors
+        if isinstance(layer, Conv1D | Dense):
+            return conv1d(inputs[0], layer, t[layer.input].zero_point,
+                          t[layer.output].zero_point, self.rounding, work)
+        if isinstance(layer, Add):
+            zps = (t[layer.input_a].zero_point, t[layer.input_b].zero_point,
+                   t[layer.output].zero_point)
+            return add(inputs[0], inputs[1], layer, zps, self.rounding, self._work[index])
+        return inputs[0][:, -1]
+
+    def invoke_quantized(self, q_in: I8) -> I8:
+        """Run the layers on int8 input ``[batch, T, C_in]``; returns the output buffer."""
+        self.buffers[self.payload.input_tensor][...] = q_in
+        for k, layer in enumerate(self.payload.layers):
+            ins = [self.buffers[i] for i in self.payload.inputs_of(layer)]
+            work = self._work[k] if isinstance(layer, Conv1D | Dense) else None
+            self.buffers[layer.output][...] = self.run_layer(k, ins, work)
+        return self.buffers[self.payload.output_tensor]
+
+    def invoke(self, windows: NDArray[np.floating[Any]]) -> F32:
+        """Float windows ``[batch, T, C_in]`` (``[T, C_in]`` at batch 1) → ``[batch, 1, K]``."""
+        x = np.asarray(windows)
+        if x.ndim == 2:
+            x = x[None]
+        if x.shape != (self.batch, *self.input_info.shape):
+            raise ConfigError(f"windows shape {x.shape}; expected "
+                              f"{(self.batch, *self.input_info.shape)}")
+        q = self.invoke_quantized(quantize(x, self.input_info.scale, self.input_info.zero_point))
+        return dequantize(q, self.output_info.scale, self.output_info.zero_point)[:, None, :]
+
+    def run(self, windows: NDArray[np.floating[Any]], keep: bool = False
+            ) -> tuple[F32, dict[str, I8]]:
+        """Logits ``[N, 1, K]`` of any number of windows and, if ``keep``, every int8 tensor."""
+        x = np.asarray(windows, np.float32)
+        n = len(x)
+        logits = np.empty((n, 1, self.output_info.shape[-1]), np.float32)
+        kept: dict[str, list[I8]] = {t.name: [] for t in self.payload.tensors} if keep else {}
+        for start in range(0, n, self.batch):
+            chunk = x[start:start + self.batch]
+            m = len(chunk)
+            if m < self.batch:
+                chunk = np.concatenate([chunk, np.zeros((self.batch - m, *chunk.shape[1:]),
+                                                        np.float32)])
+            logits[start:start + m] = self.invoke(chunk)[:m]
+            for name in kept:
+                kept[name].append(self.tensor(name)[:m].copy())
+        return logits, {name: np.concatenate(parts) for name, parts in kept.items() if parts}

@@ -1,0 +1,106 @@
+"""ONNX fp32 export: names and shapes, clean graphs, onnxruntime parity with torch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from pluto.export import onnx_export, runs
+from pluto.export.train import TrainSettings, train
+from pluto.export.windows import WindowSettings
+from pluto.runtime.errors import ModelArtifactError
+
+FAST = TrainSettings(epochs=1, lstm_epochs=2, batch_size=128)
+SPARSE = WindowSettings(stride_s=0.02, eval_stride_s=0.05)
+SMALL = {"cnn": {"channels": (8, 8)}, "lstm": {"hidden": 8, "num_layers": 1}}
+
+
+@pytest.fixture(scope="module")
+def pluto_run(small_set: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("onnx") / "pluto"
+    train("pluto", small_set, out, settings=FAST, windows=SPARSE,
+          model_overrides={"channels": 8}, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(pluto_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("onnx") / "fp32"
+    onnx_export.export_fp32(pluto_run, out)
+    return out
+
+
+def test_manifest_records_parity_within_tolerance(exported: Path) -> None:
+    manifest = json.loads((exported / onnx_export.MANIFEST).read_text())
+    assert set(manifest["models"]) == {"tcn", "logit_lstm"}
+    for record in manifest["models"].values():
+        assert record["max_abs_diff"] <= 1e-4 and record["opset"] >= 13
+        assert record["sha256"] == runs.sha256(exported / record["file"])
+
+
+def test_tcn_graph_is_plain_conv_add_relu_with_dynamic_batch(exported: Path,
+                                                             pluto_run: Path) -> None:
+    model = onnx.load(exported / "tcn.onnx")
+    ops = {n.op_type for n in model.graph.node}
+    assert "Conv" in ops and not ops & {"Pad", "Slice", "Shape", "LSTM"}
+    for node in model.graph.node:
+        if node.op_type == "Conv":
+            pads = next(a.ints for a in node.attribute if a.name == "pads")
+            assert pads[1] == 0  # causal: zero padding on the left only
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert meta["pluto.window_samples"] == "100" and meta["pluto.classes"] == "stillness,motion"
+    sess = ort.InferenceSession(str(exported / "tcn.onnx"), providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == ["accel_window"]
+    assert [o.name for o in sess.get_outputs()] == ["logits"]
+    x = np.random.default_rng(5).standard_normal((3, 100, 3)).astype(np.float32)
+    got = sess.run(["logits"], {"accel_window": x})[0]
+    with torch.no_grad():
+        ref = runs.load_stage(pluto_run, "tcn")(torch.from_numpy(x)).numpy()
+    assert got.shape == (3, 1, 2) and np.abs(got - ref).max() <= 1e-4
+
+
+def test_logit_lstm_one_step_onnx_equals_torch_over_a_sequence(exported: Path,
+                                                               pluto_run: Path) -> None:
+    lstm = runs.load_stage(pluto_run, "logit_lstm")
+    sess = ort.InferenceSession(str(exported / "logit_lstm_step.onnx"),
+                                providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == ["logits_in", "h_in", "c_in"]
+    assert [o.name for o in sess.get_outputs()] == ["logits_out", "h_out", "c_out"]
+    ops = {n.op_type for n in onnx.load(exported / "logit_lstm_step.onnx").graph.node}
+    assert "LSTM" not in ops and "MatMul" in ops
+    seq = (np.random.default_rng(7).standard_normal((40, 2)) * 4).astype(np.float32)
+    shape = (lstm.settings.num_layers, 1, lstm.settings.hidden)
+    h, c = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
+    outs = []
+    for t in range(len(seq)):
+        out, h, c = sess.run(None, {"logits_in": seq[t:t + 1], "h_in": h, "c_in": c})
+        assert out.shape == (1, 2) and h.shape == shape
+        outs.append(out[0])
+    with torch.no_grad():
+        ref, (h_ref, _) = lstm(torch.from_numpy(seq)[None])
+    assert np.abs(np.array(outs) - ref[0].numpy()).max() <= 1e-4
+    assert np.abs(h - h_ref.numpy()).max() <= 1e-4
+
+
+@pytest.mark.parametrize("name", ["cnn", "lstm"])
+def test_baselines_export(small_set: Path, tmp_path: Path, name: str) -> None:
+    run = tmp_path / name
+    train(name, small_set, run, settings=FAST, windows=SPARSE, model_overrides=SMALL[name],
+          progress=False)
+    manifest = onnx_export.export_fp32(run)
+    assert manifest["models"][name]["max_abs_diff"] <= 1e-4
+    assert (run / f"{name}.onnx").is_file()
+
+
+def test_parity_failure_and_bad_run_raise(pluto_run: Path, tmp_path: Path) -> None:
+    with pytest.raises(ModelArtifactError, match="differs from torch"):
+        onnx_export.export_fp32(pluto_run, tmp_path / "strict", tolerance=-1.0)
+    assert not (tmp_path / "strict" / onnx_export.MANIFEST).exists()
+    with pytest.raises(ModelArtifactError, match="missing"):
+        onnx_export.export_fp32(tmp_path / "nothing", tmp_path / "out")

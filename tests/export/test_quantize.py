@@ -1,0 +1,149 @@
+"""int8 PTQ (``pluto.export.quantize``): the int8 ONNX model and the reference kernels agree.
+
+Reference: onnxruntime's int8 model itself. A tiny TCN (the real
+:class:`~pluto.export.models.TCN`, 8 channels) is exported with the torch
+helper's exporter, quantised, turned into a payload, and run both ways on
+random windows: every int8 tensor must be identical (chained and per layer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pluto.export.payload import REQUANT_EXACT_BITS, PayloadBuild, build_payload
+from pluto.export.quantize import (
+    QuantizeResult,
+    QuantizeSettings,
+    calibration_reader,
+    quantize_int8,
+)
+from pluto.export.report import compare_with_ort, ort_logits, parity
+from pluto.runtime.errors import ConfigError
+from pluto.runtime.int8 import Int8Interpreter
+
+WINDOW = 32
+
+
+@dataclass
+class Tiny:
+    """A quantised tiny TCN: fp32 and int8 ONNX paths, the quantisation result, the payload."""
+
+    fp32: Path
+    result: QuantizeResult
+    build: PayloadBuild
+    windows: np.ndarray
+    model: object
+
+
+def make_tiny(folder: Path, channels: int = 8, window: int = WINDOW, seed: int = 0,
+              dilations: tuple[int, ...] = (1, 2, 4, 8), kernel_size: int = 3) -> Tiny:
+    """Build, export (torch helper's exporter), quantise and convert a TCN (small by default)."""
+    import torch
+
+    from pluto.export.models import TCN
+    from pluto.export.onnx_export import export_window_model
+
+    torch.manual_seed(seed)
+    model = TCN(channels=channels, kernel_size=kernel_size, dilations=dilations,
+                window_samples=window).eval()
+    rng = np.random.default_rng(seed)
+    data, _ = export_window_model(model, window, {"stage": "tcn"}, rng)
+    fp32 = folder / "tcn.onnx"
+    folder.mkdir(parents=True, exist_ok=True)
+    fp32.write_bytes(data)
+    t = np.arange(window)[None, :, None]
+    calib = (rng.normal(0, 1.5, (256, window, 3)) * (1 + np.sin(t / 5.0))).astype(np.float32)
+    result = quantize_int8(fp32, folder / "tcn_int8.onnx", calib,
+                           QuantizeSettings(batch_windows=32))
+    test = (rng.normal(0, 1.5, (300, window, 3)) * (1 + np.sin(t / 5.0))).astype(np.float32)
+    return Tiny(fp32, result, build_payload(result.path), test, model)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
+    return make_tiny(tmp_path_factory.mktemp("tiny"))
+
+
+def test_onnxruntime_runs_the_model_as_integer_kernels(tiny: Tiny) -> None:
+    ops = tiny.result.ort_ops
+    assert ops["QLinearConv"] == 4 * 2 + 1  # two per block + the first block's 1×1 skip
+    assert ops["QLinearAdd"] == 4 and ops["QGemm"] == 1
+    assert ops["QuantizeLinear"] == 1 and ops["DequantizeLinear"] == 1
+    assert tiny.result.calibration_windows == 256
+
+
+def test_reference_kernels_equal_onnxruntime_int8_bit_for_bit(tiny: Tiny) -> None:
+    report = compare_with_ort(tiny.result.path, tiny.build, tiny.windows, batch=64)
+    assert report["total_outputs"] > 300_000
+    assert report["total_mismatches"] == 0, report["tensors"]
+    assert report["isolated_mismatches"] == 0, report["layers_isolated"]
+    assert report["logits_identical"]
+    plain = ort_logits(tiny.result.path, tiny.windows)  # the model without exposed tensors
+    np.testing.assert_array_equal(plain, Int8Interpreter(tiny.build.payload, 50).run(
+        tiny.windows)[0])
+
+
+def test_alignment_puts_every_requantisation_on_its_exact_grid(tiny: Tiny) -> None:
+    assert tiny.build.ort_exact
+    for entry in tiny.build.layers:
+        if entry["kind"] in ("conv1d", "dense"):
+            assert entry["requant_fraction_bits"] <= REQUANT_EXACT_BITS
+            assert entry["accumulator_bound"] < 2**24
+        if entry["kind"] == "add":
+            assert entry["multiplier_a"] == entry["ratio_a"] * 2 ** entry["shift"]
+    changes = tiny.result.adjustments
+    assert changes and all(c["relative_change"] >= 0 for c in changes)  # scales only grow
+    assert tiny.result.max_relative_change("activation") < 0.01
+
+
+def test_other_roundings_and_unaligned_scales_stay_within_one_lsb(
+        tiny: Tiny, tmp_path: Path) -> None:
+    for mode in ("half_up", "tflm"):  # not ORT's arithmetic: off by one LSB near ties
+        r = compare_with_ort(tiny.result.path, tiny.build, tiny.windows[:100], rounding=mode)
+        assert max(e["max_abs_lsb"] for e in r["layers_isolated"]) <= 1
+    assert r["isolated_mismatches"] > 0  # TFLM's double rounding differs well off ties too
+    raw = quantize_int8(tiny.fp32, tmp_path / "raw.onnx", tiny.windows,
+                        QuantizeSettings(align=False))
+    assert not raw.adjustments
+    r = compare_with_ort(raw.path, build_payload(raw.path), tiny.windows[:100])
+    assert max(e["max_abs_lsb"] for e in r["layers_isolated"]) <= 1
+    assert r["isolated_mismatches"] <= 1e-3 * r["total_outputs"]
+
+
+def test_parity_fp32_vs_int8(tiny: Tiny) -> None:
+    import torch
+
+    labels = np.random.default_rng(9).integers(0, 2, len(tiny.windows))
+    p = parity(tiny.fp32, tiny.result.path, tiny.windows, labels)
+    with torch.no_grad():
+        ref = tiny.model(torch.from_numpy(tiny.windows)).numpy()  # type: ignore[operator]
+    spread = float(np.abs(ref).max())
+    assert p["windows"] == 300 and 0 < p["max_abs_logit_error"] < 0.1 * spread
+    assert p["label_agreement"] > 0.9
+    assert abs(p["accuracy_loss_points"]) <= 100 * (1 - p["label_agreement"]) + 1e-9
+
+
+def test_calibration_reader_batches_and_limits(tiny: Tiny) -> None:
+    x = np.zeros((100, 8, 3), np.float32)
+    reader = calibration_reader(x, "in", QuantizeSettings(max_calibration_windows=50,
+                                                          batch_windows=16))
+    sizes = []
+    while (batch := reader.get_next()) is not None:
+        sizes.append(len(batch["in"]))
+    assert sizes == [16, 16, 16] and reader.windows_served == 48  # equal batches only
+    reader.set_range(1, 2)
+    assert len(reader.get_next()["in"]) == 16 and reader.get_next() is None
+    reader = calibration_reader(iter([x[:30], x[30:]]), "in",
+                                QuantizeSettings(max_calibration_windows=40, batch_windows=8))
+    assert len(reader) == 5
+    assert len(calibration_reader(x[:5], "in")) == 1  # fewer windows than a batch: one batch
+    with pytest.raises(ConfigError):
+        calibration_reader(np.zeros((5, 3)), "in")
+    with pytest.raises(ConfigError):
+        QuantizeSettings(calibrate_method="kl")
+    with pytest.raises(ConfigError, match="no calibration windows"):
+        quantize_int8(tiny.fp32, tiny.fp32.with_suffix(".none.onnx"), np.zeros((0, WINDOW, 3)))
