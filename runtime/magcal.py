@@ -73,6 +73,7 @@ from pluto.runtime.magfit import (
     fit_hard_iron,
     fit_hard_iron_attitude,
 )
+from pluto.runtime.rotation import rotate_xyz
 
 F64 = NDArray[np.float64]
 __all__ = [
@@ -183,11 +184,7 @@ class MagnetometerMonitor:
         """Dip and vector tests with the estimate ``q``; True when anomalous."""
         s = self.settings
         w, x, y, z = q[0], q[1], q[2], q[3]
-        # the field in the world: v + w·t + u×t, t = 2 u×v
-        tx, ty, tz = 2.0 * (y * mz - z * my), 2.0 * (z * mx - x * mz), 2.0 * (x * my - y * mx)
-        bx = mx + w * tx + (y * tz - z * ty)
-        by = my + w * ty + (z * tx - x * tz)
-        bz = mz + w * tz + (x * ty - y * tx)
+        bx, by, bz = rotate_xyz(w, x, y, z, mx, my, mz)  # the field in the world
         dip = math.asin(min(1.0, max(-1.0, -bz / norm)))
         if self._dip is None:
             self._learn_dip(dip)
@@ -221,10 +218,7 @@ class MagnetometerMonitor:
             return False
         w, x, y, z = q_world_imu[0], q_world_imu[1], q_world_imu[2], q_world_imu[3]
         mx, my, mz = self.mag_ut
-        tx, ty, tz = 2.0 * (y * mz - z * my), 2.0 * (z * mx - x * mz), 2.0 * (x * my - y * mx)
-        self.reference_world_ut = [mx + w * tx + (y * tz - z * ty),
-                                   my + w * ty + (z * tx - x * tz),
-                                   mz + w * tz + (x * ty - y * tx)]
+        self.reference_world_ut = list(rotate_xyz(w, x, y, z, mx, my, mz))
         return True
 
     def _learn_dip(self, dip_rad: float) -> None:

@@ -67,6 +67,7 @@ from numpy.typing import NDArray
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.magcal import MagnetometerMonitor
 from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
+from pluto.runtime.rotation import rotate_xyz
 
 F64 = NDArray[np.float64]
 
@@ -228,11 +229,8 @@ class OrientationFilter:
         c, vx, vy, vz = math.cos(half), k * gx, k * gy, k * gz
         w, x, y, z = (w * c - x * vx - y * vy - z * vz, w * vx + x * c + y * vz - z * vy,
                       w * vy - x * vz + y * c + z * vx, w * vz + x * vy - y * vx + z * c)
-        # 2. tilt: accel into the world (v + w·t + u×t, t = 2 u×v)
-        tx, ty, tz = 2.0 * (y * az - z * ay), 2.0 * (z * ax - x * az), 2.0 * (x * ay - y * ax)
-        awx = ax + w * tx + (y * tz - z * ty)
-        awy = ay + w * ty + (z * tx - x * tz)
-        awz = az + w * tz + (x * ty - y * tx)
+        # 2. tilt: accel into the world
+        awx, awy, awz = rotate_xyz(w, x, y, z, ax, ay, az)
         horiz = math.sqrt(awx * awx + awy * awy)
         self.tilt_error_rad = math.atan2(horiz, awz)
         norm = math.sqrt(ax * ax + ay * ay + az * az)
@@ -313,9 +311,8 @@ class OrientationFilter:
         w: float, x: float, y: float, z: float, v: Sequence[float]
     ) -> tuple[float, float]:
         """World x, y of ``rotate(q, v)``."""
-        vx, vy, vz = v[0], v[1], v[2]
-        tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-        return vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz)
+        hx, hy, _ = rotate_xyz(w, x, y, z, v[0], v[1], v[2])
+        return hx, hy
 
     def _initialise(
         self, dt_us: int, ax: float, ay: float, az: float, mag_ut: Sequence[float] | None

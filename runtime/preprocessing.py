@@ -136,14 +136,11 @@ class Preprocessor:
         """One sample: unit quaternion ``[4]`` and specific force ``[3]`` m/s² → ``[3]`` m/s²."""
         w, qx, qy, qz = (float(v) for v in q_world_imu)
         vx, vy, vz = (float(v) for v in accel_imu_m_s2)
-        # v + 2w(u×v) + 2u×(u×v), written out (same maths as rotation.rotate)
-        tx = 2.0 * (qy * vz - qz * vy)
-        ty = 2.0 * (qz * vx - qx * vz)
-        tz = 2.0 * (qx * vy - qy * vx)
+        rx, ry, rz = rotation.rotate_xyz(w, qx, qy, qz, vx, vy, vz)
         world = (
-            vx + w * tx + (qy * tz - qz * ty) - self._g * self._up[0],
-            vy + w * ty + (qz * tx - qx * tz) - self._g * self._up[1],
-            vz + w * tz + (qx * ty - qy * tx) - self._g * self._up[2],
+            rx - self._g * self._up[0],
+            ry - self._g * self._up[1],
+            rz - self._g * self._up[2],
         )
         b0, b1, b2, a1, a2 = self._b0, self._b1, self._b2, self._a1, self._a2
         z1, z2, out = self._z1, self._z2, self.output

@@ -54,6 +54,18 @@ def rotate(q: F64, v: F64) -> F64:
     return v + w * t + np.cross(u, t)
 
 
+def rotate_xyz(w: float, x: float, y: float, z: float,
+               vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """:func:`rotate` for one vector in plain Python floats (the per-sample firmware path).
+
+    ``v + w·t + u×t`` with ``t = 2 u×v``, the same operations in the same order
+    as :func:`rotate`, so both give identical results.
+    """
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
 def rotate_inverse(q: F64, v: F64) -> F64:
     """Rotate vectors by the inverse of ``q`` (``v_b = R(q_a_b)ᵀ v_a``)."""
     return rotate(conjugate(q), v)
