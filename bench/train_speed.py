@@ -18,10 +18,11 @@ Recorded (2-core VM, torch 2.13 CPU, default set seed 0, seed 0): quiet
 machine, 2 threads: 126.8 s wall, TCN 14 epochs (best 10, early stopping),
 LogitLSTM 28 epochs; TCN test acc 0.851 (train 0.897, val 0.871); at 10 Hz
 held: TCN 0.840, Pluto 0.860; best global threshold 0.719 → +13.1 points.
-With other jobs saturating both cores, two torch threads slow down badly
-(oversubscribed OpenMP): two runs of earlier revisions took 503–520 s wall,
-the time budget cut the TCN to 2–3 epochs, test acc 0.797–0.806;
-``--threads 1`` under similar load: 249 s, test acc 0.851.
+With other jobs saturating both cores, two torch threads slow down ~10×
+(oversubscribed OpenMP; 72–123 s per TCN epoch instead of ~8 s): 445 s wall,
+the time budget cut the TCN to 3 epochs, test acc 0.822 (+10.3 points), the
+LogitLSTM got 1 epoch and Pluto at 10 Hz scored 0.787; ``--threads 1`` under
+similar load: 249 s, 14 epochs, TCN 0.851, Pluto 0.858.
 """
 
 from __future__ import annotations

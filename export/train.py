@@ -57,8 +57,10 @@ class TrainSettings:
 
     ``max_minutes`` bounds the whole run's wall time (0 = no limit): the
     window model's loop stops early enough to leave the later steps their
-    share — ``lstm_max_minutes`` for the LogitLSTM (pluto only) plus 1.5 × the
-    final evaluation's cost, measured on the untrained model before training.
+    share — ``lstm_max_minutes`` for the LogitLSTM (pluto only; at most 15 %
+    of ``max_minutes``) plus 1.5 × the final evaluation's cost, measured on
+    the untrained model before training; that share is capped at half the
+    budget.
     ``lr`` is Adam's for TCN/CNN and RMSProp's for the window LSTM, halved
     (``lr_factor``) after each ``lr_patience`` epoch without a better validation
     loss; ``lstm_lr`` is the LogitLSTM's.
@@ -118,6 +120,13 @@ class TrainResult:
 
 
 SAFETY = 1.5  # the evaluation reserve is this many times its measured cost
+STAGE2_FRACTION = 0.15  # the LogitLSTM's share of the whole budget at most
+
+
+def _stage2_share_s(ts: TrainSettings) -> float:
+    """The LogitLSTM's time: ``lstm_max_minutes``, at most 15 % of a finite ``max_minutes``."""
+    share = ts.lstm_max_minutes * 60.0
+    return min(share, STAGE2_FRACTION * ts.max_minutes * 60.0) if ts.max_minutes > 0 else share
 
 
 def _phase_stride(splits: Splits, device: int) -> int:
@@ -139,8 +148,9 @@ def _final_windows(splits: Splits, ws: WindowSettings, pluto: bool) -> tuple[int
 
 
 def _seconds_per_window(model: models.WindowModel, splits: Splits, clock: Clock) -> float:
-    """Measured inference cost of ``model`` on up to 1024 validation windows."""
+    """Measured inference cost of ``model`` on up to 1024 validation windows (after a warm-up)."""
     idx = np.arange(min(1024, len(splits.val)))
+    predict_logits(model, splits.val, idx[:64])
     start = clock()
     predict_logits(model, splits.val, idx)
     return (clock() - start) / max(1, len(idx))
@@ -164,7 +174,9 @@ def _fit_stage1(arch: str, preset: str, overrides: dict[str, Any], splits: Split
     final, stage2_windows = _final_windows(splits, ws, pluto)
     reserve = SAFETY * _seconds_per_window(model, splits, clock) * (final + stage2_windows)
     if pluto:
-        reserve += ts.lstm_max_minutes * 60.0
+        reserve += _stage2_share_s(ts)
+    if ts.max_minutes > 0:  # a tiny budget still gives the window model half of it
+        reserve = min(reserve, 0.5 * ts.max_minutes * 60.0)
     fit = FitSettings(ts.epochs, splits.stride, ts.batch_size, ts.patience, ts.lr_patience,
                       ts.lr_factor, ts.seed, progress)
     outcome = fit_window_model(model, _optimizer(arch, model, ts.lr), splits.train, splits.val,
@@ -202,7 +214,7 @@ def _fit_stage2(tcn: models.WindowModel, splits: Splits, ws: WindowSettings, ts:
     lstm = models.LogitLSTM(settings)
     final, _ = _final_windows(splits, ws, pluto=True)
     reserve = SAFETY * _seconds_per_window(tcn, splits, clock) * final
-    deadline = min(end - reserve, clock() + ts.lstm_max_minutes * 60.0)
+    deadline = min(end - reserve, clock() + _stage2_share_s(ts))
     outcome = stage2.fit_logit_lstm(lstm, train_seqs, val_seqs, fit, weights, clock, deadline)
     summary = {"best_epoch": outcome.best_epoch, "epochs_run": len(outcome.rows),
                "stopped_by": outcome.stopped_by, "device_stride_samples": device,
