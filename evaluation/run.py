@@ -171,8 +171,13 @@ def evaluate(
     artifacts: Path | None,
     out: Path,
     stf: navigation.StfSettings = navigation.DEFAULT_STF_SETTINGS,
+    real_data: Path | None = None,
 ) -> Results:
-    """Run everything and write the report into ``out``; returns the results."""
+    """Run everything and write the report into ``out``; returns the results.
+
+    ``real_data``: a ClassyGlass folder for the real-data sanity section
+    (:mod:`pluto.evaluation.realdata`); skipped when ``None`` or missing.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     raw, md, subject = _test_subject(Path(data_root))
@@ -204,6 +209,17 @@ def evaluate(
     if missing:
         notes.append(f"Not evaluated (no artefacts): {', '.join(sorted(missing))}.")
     r = Results(data_source(Path(data_root)), subject, res, drift, _checks(res, drift), notes=notes)
+    if real_data is not None and Path(real_data).is_dir():
+        from pluto.evaluation.realdata import sanity_rows
+
+        models = {k: v for k, v in art.onnx.items() if not k.endswith("int8")}
+        rate = 1.0 / float(np.median(np.diff(t)))
+        r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate)
+        r.notes.append(
+            f"Real-data section: ClassyGlass head IMU ({real_data}; real data, 100 Hz resampled "
+            f"to {rate:.0f} Hz, orientation from the firmware's own filter, no per-sample "
+            "labels): % of time each detector labels motion."
+        )
     src = r.data_source.split(" (")[0]
     w0 = float(t[0]) + 0.25 * float(t[-1] - t[0])
     preds = {k: labels[k][0] for k in ("Otsu", pluto_key) if k}

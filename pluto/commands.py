@@ -83,6 +83,12 @@ def add_all(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=Path("report"), help="report folder")
     p.add_argument("--sequences", type=int, default=16, help="tracking-failure segments")
     p.add_argument("--seed", type=int, default=0, help="seed of the segment draw")
+    p.add_argument(
+        "--real-data",
+        type=Path,
+        default=None,
+        help="ClassyGlass folder for the real-data sanity section",
+    )
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("demo", help="run the product on the embedded defaults (no hardware)")
@@ -217,7 +223,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from pluto.evaluation.run import evaluate
 
     stf = navigation.StfSettings(sequences=args.sequences, seed=args.seed)
-    results = evaluate(args.data, args.artifacts, args.out, stf)
+    results = evaluate(args.data, args.artifacts, args.out, stf, args.real_data)
     text = markdown(results)
     start = text.index("## Acceptance checks") if "## Acceptance checks" in text else 0
     print(text[start : text.index("## Figures")] if "## Figures" in text else text[start:])

@@ -45,3 +45,15 @@ def test_cli_eval(small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture
         == 0
     )
     assert "Acceptance checks" in capsys.readouterr().out
+
+
+REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "classyglass_head_imu"
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data not present")
+def test_real_data_section(small_set: Path, tmp_path: Path) -> None:
+    r = evaluate(small_set, None, tmp_path, navigation.StfSettings(sequences=2), real_data=REAL)
+    acts = {row["activity"]: float(row["Otsu motion %"]) for row in r.real_data}
+    assert set(acts) == {"sitting", "standing_head_turns", "walking"}
+    assert acts["walking"] > acts["sitting"]  # the device path sees walking as motion
+    assert "Real-data sanity check" in (tmp_path / "report.md").read_text()
