@@ -10,6 +10,12 @@ zero instead of carrying a start-up transient.
 The motion-detector ("md") flavour of the dataset is made with exactly this
 definition (:func:`preprocess_batch`), and the device runs it per sample
 (:class:`Preprocessor`); both give the same numbers (tested).
+
+*Bad input* (same rule in both paths): a sample whose quaternion or
+acceleration has a NaN/inf component is skipped — the biquad state is left
+as it was, so one bad sample cannot poison every later output — and its
+output repeats the last valid output (zeros before the first valid sample).
+:class:`Preprocessor` counts them in ``nonfinite_count``.
 """
 
 from __future__ import annotations
@@ -84,18 +90,31 @@ def _steady_state(b: F64, x0: F64) -> tuple[F64, F64]:
 
 
 def highpass_batch(x: F64, settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS) -> F64:
-    """High-pass each column of ``x [N, C]``; the same arithmetic as :class:`Preprocessor`."""
+    """High-pass each column of ``x [N, C]``; the same arithmetic as :class:`Preprocessor`.
+
+    A row with a non-finite value is skipped and repeats the last valid output
+    (zeros before the first), as the per-sample path does.
+    """
     from scipy.signal import sosfilt
 
     x = np.asarray(x, dtype=np.float64)
-    if len(x) == 0:
-        return x.copy()
+    valid = np.all(np.isfinite(x), axis=1) if x.ndim == 2 else np.isfinite(x)
+    if not np.any(valid):
+        return np.zeros_like(x)
+    good = x[valid]
     b, a = highpass_coefficients(settings)
-    z1, z2 = _steady_state(b, x[0])
+    z1, z2 = _steady_state(b, good[0])
     sos = np.concatenate([b, a])[None, :]
     zi = np.stack([z1, z2], axis=0)[None, :, :]  # [sections, 2, C]
-    y, _ = sosfilt(sos, x, axis=0, zi=zi)
-    return np.asarray(y, dtype=np.float64)
+    y_good, _ = sosfilt(sos, good, axis=0, zi=zi)
+    if bool(np.all(valid)):
+        return np.asarray(y_good, dtype=np.float64)
+    # every row takes the output of the last valid row at or before it
+    last = np.maximum.accumulate(np.where(valid, np.cumsum(valid) - 1, -1))
+    y = np.zeros_like(x)
+    seen = last >= 0
+    y[seen] = y_good[last[seen]]
+    return y
 
 
 def preprocess_batch(
@@ -104,7 +123,11 @@ def preprocess_batch(
     settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS,
 ) -> F64:
     """The md flavour's ``ax ay az``: world frame, gravity removed, high-passed, ``[N, 3]``."""
-    return highpass_batch(linear_accel_world(q_world_imu, accel_imu_m_s2, settings), settings)
+    world = linear_accel_world(q_world_imu, accel_imu_m_s2, settings)
+    bad_q = ~np.all(np.isfinite(np.asarray(q_world_imu, dtype=np.float64)), axis=1)
+    if np.any(bad_q):
+        world[bad_q] = np.nan  # the row is skipped, as a bad acceleration is
+    return highpass_batch(world, settings)
 
 
 class Preprocessor:
@@ -125,17 +148,22 @@ class Preprocessor:
         self._z1 = [0.0, 0.0, 0.0]
         self._z2 = [0.0, 0.0, 0.0]
         self._started = False
+        self.nonfinite_count = 0
         self.accel_world = np.zeros(3)
         self.output = np.zeros(3)
 
     def reset(self) -> None:
-        """Forget the filter state; the next sample re-initialises it."""
+        """Forget the filter state and the last output; the next sample re-initialises it."""
         self._started = False
+        self.output[:] = 0.0
 
     def step(self, q_world_imu: F64, accel_imu_m_s2: F64) -> F64:
         """One sample: unit quaternion ``[4]`` and specific force ``[3]`` m/s² → ``[3]`` m/s²."""
         w, qx, qy, qz = (float(v) for v in q_world_imu)
         vx, vy, vz = (float(v) for v in accel_imu_m_s2)
+        if not math.isfinite(w + qx + qy + qz + vx + vy + vz):
+            self.nonfinite_count += 1
+            return self.output  # skipped: state untouched, last valid output repeated
         rx, ry, rz = rotation.rotate_xyz(w, qx, qy, qz, vx, vy, vz)
         world = (
             rx - self._g * self._up[0],

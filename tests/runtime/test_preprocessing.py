@@ -54,3 +54,24 @@ def test_highpass_response_at_cutoff_is_minus_3db() -> None:
 def test_settings_are_validated(kwargs: dict[str, object]) -> None:
     with pytest.raises(ConfigError):
         pp.PreprocessSettings(**kwargs)  # type: ignore[arg-type]
+
+
+def test_nonfinite_samples_are_skipped_identically_in_both_paths() -> None:
+    q, acc = _inputs(2000)
+    acc[0] = np.nan  # before the first valid sample: output zeros
+    acc[500, 1] = np.inf
+    q[900, 2] = np.nan
+    acc[1200:1210] = np.nan
+    batch = pp.preprocess_batch(q, acc)
+    dev = pp.Preprocessor()
+    stepped = np.array([dev.step(q[i], acc[i]).copy() for i in range(len(q))])
+    assert dev.nonfinite_count == 13
+    assert np.all(np.isfinite(batch))
+    np.testing.assert_allclose(stepped, batch, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(batch[0], 0.0)
+    np.testing.assert_array_equal(batch[1200:1210], np.repeat(batch[1199:1200], 10, axis=0))
+    # skipping leaves the filter as if the bad rows were not there
+    keep = np.ones(len(q), bool)
+    keep[[0, 500, 900, *range(1200, 1210)]] = False
+    clean = pp.preprocess_batch(q[keep], acc[keep])
+    np.testing.assert_allclose(batch[keep], clean, rtol=0, atol=1e-12)
