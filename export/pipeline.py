@@ -12,15 +12,20 @@ For a run folder written by ``pluto train``:
    test subject's windows, and the model report (parameters, MACs, flash,
    peak RAM, estimated cycles per MCU profile) as ``model_report.md/json``.
 
-CNN and LSTM baselines are exported in fp32 only (the payload format covers
-the TCN's Conv/Add/Relu/Gemm layers). Everything is written into a temporary
-folder and renamed into place when complete.
+CNN and LSTM baselines get fp32 and an int8 ONNX model for the host-side
+comparison (``cnn_int8.onnx`` static QDQ, ``lstm_int8.onnx`` onnxruntime's
+dynamic int8 LSTM; :func:`~pluto.export.quantize.quantize_baseline_int8`) with
+their fp32-vs-int8 parity on the test windows in ``int8_parity.json``; no
+payload (the payload format covers the TCN's Conv/Add/Relu/Gemm layers).
+Everything is written into a temporary folder and renamed into place when
+complete.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import json
 import logging
 import shutil
 from collections.abc import Iterator
@@ -71,7 +76,7 @@ def export_run(
     """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
     from pluto.export import onnx_export, runs
     from pluto.export.payload import build_payload, write_bundle
-    from pluto.export.quantize import quantize_int8
+    from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
     from pluto.export.report import compare_with_ort, model_report, parity, write_report
     from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
 
@@ -82,16 +87,14 @@ def export_run(
         fp32 = onnx_export.export_fp32(run_dir, tmp)
         files: dict[str, Path] = {}
         report: dict[str, Any] | None = None
-        if (tmp / "tcn.onnx").is_file():
+        baselines = [k for k in BASELINE_KINDS if (tmp / f"{k}.onnx").is_file()]
+        if (tmp / "tcn.onnx").is_file() or baselines:
             window = int(config["windows"]["window_samples"])
             splits = make_splits(data, with_test=False)
             pick = np.linspace(
                 0, len(splits.train) - 1, min(calibration_windows, len(splits.train))
             )
             calib = splits.train.x(pick.round().astype(np.int64))
-            with _quiet():  # onnxruntime.quantization prints calibration chatter
-                q = quantize_int8(tmp / "tcn.onnx", tmp / "tcn_int8.onnx", calib)
-            build = build_payload(q.path)
             test_recs = read_recordings(data, "test")
             stride = max(1, round(PARITY_STRIDE_S * float(config["windows"].get("rate_hz", 500))))
             test = WindowSet(
@@ -99,6 +102,20 @@ def export_run(
             )
             idx = np.arange(len(test))
             x, y = test.x(idx), test.y(idx)
+        if baselines:
+            rows: dict[str, Any] = {"data": "test split of " + str(data)}
+            for kind in baselines:
+                with _quiet():
+                    qb = quantize_baseline_int8(
+                        tmp / f"{kind}.onnx", tmp / f"{kind}_int8.onnx", kind, calib)
+                rows[kind] = {**parity(tmp / f"{kind}.onnx", qb.path, x, y),
+                              "method": "static QDQ" if kind == "cnn" else "dynamic"}
+            atomic.write_bytes(tmp / "int8_parity.json",
+                               (json.dumps(rows, indent=1) + "\n").encode("utf-8"))
+        if (tmp / "tcn.onnx").is_file():
+            with _quiet():  # onnxruntime.quantization prints calibration chatter
+                q = quantize_int8(tmp / "tcn.onnx", tmp / "tcn_int8.onnx", calib)
+            build = build_payload(q.path)
             acc = parity(tmp / "tcn.onnx", q.path, x, y)
             exact = compare_with_ort(q.path, build, x, labels=y)
             accuracy = {

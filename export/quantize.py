@@ -393,3 +393,57 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
     write_bytes(Path(out_path), qdq.SerializeToString())
     ops = integer_graph_ops(Path(out_path))
     return QuantizeResult(Path(out_path), reader.windows_served, changes, ops)
+
+
+BASELINE_KINDS = ("cnn", "lstm")
+
+
+def quantize_baseline_int8(fp32_model: Path, out_path: Path, kind: str,
+                           windows: NDArray[np.floating[Any]],
+                           settings: QuantizeSettings = DEFAULT_QUANTIZE) -> QuantizeResult:
+    """int8 ONNX of a CNN or LSTM baseline, for the host-side comparison only (no payload).
+
+    * ``cnn``: the same static QDQ recipe as :func:`quantize_int8` (per-channel
+      symmetric int8 weights, uint8 activations calibrated on ``windows``) but
+      without the scale alignment, which only matters where a payload must
+      match onnxruntime bit for bit.
+    * ``lstm``: onnxruntime's *dynamic* quantisation (int8 weights of the LSTM
+      and the head; activations quantised per call from their observed range):
+      onnxruntime has no static int8 LSTM kernel, and ``DynamicQuantizeLSTM`` is
+      what it runs for an int8 LSTM. ``windows`` are not used.
+    """
+    import onnx
+    from onnxruntime.quantization import (
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_dynamic,
+        quantize_static,
+    )
+
+    if kind not in BASELINE_KINDS:
+        raise ConfigError(f"quantize_baseline_int8 kind={kind!r}: expected one of {BASELINE_KINDS}")
+    with tempfile.TemporaryDirectory() as tmp:
+        dst = Path(tmp) / "int8.onnx"
+        served = 0
+        if kind == "cnn":
+            fp32 = onnx.load(str(fp32_model))
+            reader = calibration_reader(windows, fp32.graph.input[0].name, settings)
+            if len(reader) == 0:
+                raise ConfigError("no calibration windows; expected [N, T, C] training windows")
+            quantize_static(str(fp32_model), str(dst), reader, quant_format=QuantFormat.QDQ,
+                            per_channel=True, activation_type=QuantType.QUInt8,
+                            weight_type=QuantType.QInt8,
+                            calibrate_method=CalibrationMethod.Percentile,
+                            extra_options={"ActivationSymmetric": False,
+                                           "WeightSymmetric": True,
+                                           "CalibPercentile": settings.percentile})
+            served = reader.windows_served
+        else:
+            quantize_dynamic(str(fp32_model), str(dst), weight_type=QuantType.QInt8,
+                             op_types_to_quantize=["LSTM", "MatMul", "Gemm"])
+        model = onnx.load(str(dst))
+    onnx.checker.check_model(model)
+    write_bytes(Path(out_path), model.SerializeToString())
+    ops = Counter(n.op_type for n in model.graph.node)
+    return QuantizeResult(Path(out_path), served, [], dict(ops))

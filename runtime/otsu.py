@@ -6,8 +6,14 @@ is the split that maximises the inter-class variance of that histogram (Otsu
 1979); the current sample is classified against it (above → motion) and the
 raw class goes through the shared :class:`~pluto.runtime.detector.HoldFilter`.
 
-Histogram: ``bins`` equal bins over ``[0, range_max_m_s2)``; larger norms count
-in the last bin. Forgetting: a sample ``j`` samples old weighs ``λʲ`` with
+Histogram: ``bins`` equal bins over ``[0, range_max_m_s2)``; a larger norm is
+classified (it is above any threshold) but not counted (``overflow="ignore"``,
+the default): piled into the last bin, the few hard shocks of a session (a
+headset put down or picked up, a jump) form a false third mode at the range's
+end that drags the split up to ~2 m/s², where it calls most walking still.
+``overflow="last_bin"`` keeps the old behaviour.
+
+Forgetting: a sample ``j`` samples old weighs ``λʲ`` with
 ``λ = 1 − 1/memory_samples``. Implemented in O(1) per sample by growing the
 weight of new samples by ``1/λ`` instead of decaying every bin (renormalised
 once the weight exceeds 1e100), so the histogram is allocated once and never
@@ -16,7 +22,10 @@ scanned per sample.
 Threshold: recomputed in O(bins) numpy work with preallocated buffers every
 ``recompute_every_samples`` samples (default 50 = 10 Hz at 500 Hz, the headset's
 detector rate), once ``warmup_samples`` have been seen; until then
-``initial_threshold_m_s2``. When several adjacent splits tie (empty bins
+``initial_threshold_m_s2``. The threshold never goes below
+``min_threshold_m_s2``: a histogram of only stillness (a headset on the desk,
+‖a‖ ≈ 0.04 m/s²) is unimodal, and Otsu then splits the sensor noise in two
+and calls half of a still desk motion. When several adjacent splits tie (empty bins
 between the modes give an exactly flat criterion), the threshold is the middle
 of the tie, not its lower edge.
 """
@@ -38,6 +47,7 @@ _MIN_CLASS_PRODUCT = 1e-12  # floor of ω₀ω₁: keeps rounding in (H μ_T −
 _MIN_VARIANCE_M2_S4 = 1e-12
 _TIE_RELATIVE = 1e-9
 _RENORMALISE_ABOVE = 1e100
+OVERFLOW_RULES = ("ignore", "last_bin")
 _OTSU_HOLD = HoldSettings(motion_hold_us=20_000, still_hold_us=200_000)
 
 
@@ -48,22 +58,31 @@ class OtsuSettings:
     * ``bins`` = 128 over ``range_max_m_s2`` = 5 m/s²: 0.04 m/s² per bin; the
       standing mode (mean ‖a‖ ≈ 0.07 m/s²) spans a few bins, walking (≈ 1 m/s²,
       peaks of 2–4 m/s²) most of the rest.
-    * ``memory_samples`` = 15 000 (30 s at 500 Hz): long enough to hold several
+    * ``memory_samples`` = 60 000 (2 min at 500 Hz): long enough to hold several
       motion and stillness episodes, so both modes are in the histogram.
     * ``recompute_every_samples`` = 50, ``warmup_samples`` = 500 (1 s),
       ``initial_threshold_m_s2`` = 0.3 (between standing's p90 and walking's p10).
     * ``hold``: enter motion after 20 ms of raw motion (rejects single-sample
       spikes), enter stillness after 200 ms (one detector window; bridges the
       dips of ‖a‖ between the accelerations of a step). Our choice, not the paper's.
+    * ``overflow`` = ``"ignore"``: norms ≥ ``range_max_m_s2`` are not counted
+      (see the module doc); ``"last_bin"`` counts them in the last bin.
+    * ``min_threshold_m_s2`` = 0.2: the floor of the threshold, 5× a desk's
+      ‖a‖. Chosen on the default synthetic set's *train* subjects with
+      ``bench/otsu_settings.py`` with the memory and the overflow rule (any
+      floor 0.1–0.4 scores within 0.001 there: the floor only stops the
+      noise-only split; 30 s or 2 min of memory within 0.001 too).
     """
 
     bins: int = 128
     range_max_m_s2: float = 5.0
-    memory_samples: int = 15_000
+    memory_samples: int = 60_000
     recompute_every_samples: int = 50
     warmup_samples: int = 500
     initial_threshold_m_s2: float = 0.3
     hold: HoldSettings = _OTSU_HOLD
+    overflow: str = "ignore"
+    min_threshold_m_s2: float = 0.2
 
     def __post_init__(self) -> None:
         ints = {
@@ -84,6 +103,14 @@ class OtsuSettings:
             raise ConfigError(
                 f"OtsuSettings.initial_threshold_m_s2={self.initial_threshold_m_s2!r}: expected "
                 f"0 < value < range_max_m_s2={self.range_max_m_s2}"
+            )
+        if self.overflow not in OVERFLOW_RULES:
+            raise ConfigError(
+                f"OtsuSettings.overflow={self.overflow!r}: expected one of {OVERFLOW_RULES}")
+        if not 0.0 <= self.min_threshold_m_s2 < self.range_max_m_s2:
+            raise ConfigError(
+                f"OtsuSettings.min_threshold_m_s2={self.min_threshold_m_s2!r}: expected "
+                f"0 <= value < range_max_m_s2={self.range_max_m_s2}"
             )
         if not isinstance(self.hold, HoldSettings):
             raise ConfigError(f"OtsuSettings.hold={self.hold!r}: expected a HoldSettings")
@@ -167,6 +194,7 @@ class OtsuDetector:
         self._inv_width = 1.0 / width
         self._inv_lambda = 1.0 / settings.forgetting_factor
         self._hist = np.zeros(settings.bins)
+        self._overflow_last = settings.overflow == "last_bin"
         self._work = OtsuWorkspace(settings.bins, width)
         self._hold = HoldFilter(settings.hold, initial_state=STILLNESS)
         self.reset()
@@ -199,7 +227,10 @@ class OtsuDetector:
             self.bad_input_count += 1
             return self.state
         k = int(norm * self._inv_width)
-        self._hist[k if k < self._bins else self._bins - 1] += self._weight
+        if k < self._bins:
+            self._hist[k] += self._weight
+        elif self._overflow_last:
+            self._hist[self._bins - 1] += self._weight
         self._weight *= self._inv_lambda
         if self._weight > _RENORMALISE_ABOVE:
             self._hist *= 1.0 / self._weight
@@ -212,7 +243,7 @@ class OtsuDetector:
         ):
             threshold = otsu_threshold(self._hist, self._work)
             if threshold is not None:
-                self.threshold_m_s2 = threshold
+                self.threshold_m_s2 = max(threshold, st.min_threshold_m_s2)
         self.norm_m_s2 = norm
         self.raw = 1 if norm > self.threshold_m_s2 else 0
         self.state = self._hold.step(t_us, self.raw)

@@ -98,6 +98,27 @@ def test_baselines_export(small_set: Path, tmp_path: Path, name: str) -> None:
     assert (run / f"{name}.onnx").is_file()
 
 
+@pytest.mark.parametrize("name", ["cnn", "lstm"])
+def test_baselines_get_an_int8_model_with_parity(small_set: Path, tmp_path: Path,
+                                                 name: str) -> None:
+    from pluto.export.pipeline import export_run
+
+    run = tmp_path / name
+    train(name, small_set, run, settings=FAST, windows=SPARSE, model_overrides=SMALL[name],
+          progress=False)
+    s = export_run(run, tmp_path / "art", calibration_windows=256, progress=False)
+    int8 = s.out_dir / f"{name}_int8.onnx"
+    ops = {n.op_type for n in onnx.load(str(int8)).graph.node}
+    expected = "QuantizeLinear" if name == "cnn" else "DynamicQuantizeLSTM"
+    assert expected in ops, ops
+    parity = json.loads((s.out_dir / "int8_parity.json").read_text())[name]
+    assert parity["windows"] > 100 and parity["label_agreement"] >= 0.9
+    assert 0.0 < parity["max_abs_logit_error"] < 1.0  # quantised, and close
+    x = np.zeros((3, 100, 3), np.float32)
+    sess = ort.InferenceSession(str(int8), providers=["CPUExecutionProvider"])
+    assert sess.run(None, {sess.get_inputs()[0].name: x})[0].shape[0] == 3
+
+
 def test_parity_failure_and_bad_run_raise(pluto_run: Path, tmp_path: Path) -> None:
     with pytest.raises(ModelArtifactError, match="differs from torch"):
         onnx_export.export_fp32(pluto_run, tmp_path / "strict", tolerance=-1.0)

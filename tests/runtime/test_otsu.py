@@ -188,6 +188,9 @@ def test_detector_hold_suppresses_a_spike() -> None:
         ("warmup_samples", -1),
         ("initial_threshold_m_s2", 6.0),
         ("hold", (0, 0)),
+        ("overflow", "clip"),
+        ("min_threshold_m_s2", -0.1),
+        ("min_threshold_m_s2", 5.0),
     ],
 )
 def test_settings_are_validated(field: str, value: object) -> None:
@@ -198,3 +201,29 @@ def test_settings_are_validated(field: str, value: object) -> None:
 def test_hold_settings_are_validated() -> None:
     with pytest.raises(ConfigError, match="still_hold_us"):
         HoldSettings(still_hold_us=-1)
+
+
+def test_noise_only_histogram_keeps_the_threshold_at_its_floor() -> None:
+    """A still desk (‖a‖ ≈ 0.04 m/s²) is not split in two: the floor holds."""
+    rng = np.random.default_rng(7)
+    desk = np.abs(rng.normal(0.04, 0.015, 5000))
+    floored = OtsuDetector(NO_HOLD_OTSU)
+    states = _feed(floored, desk)  # no hold: the state is the raw class
+    assert floored.threshold_m_s2 == NO_HOLD_OTSU.min_threshold_m_s2
+    assert sum(states) == 0
+    unfloored = OtsuDetector(OtsuSettings(hold=HoldSettings(), min_threshold_m_s2=0.0))
+    _feed(unfloored, desk)
+    assert unfloored.threshold_m_s2 < 0.1  # what the floor prevents: a split of the noise
+
+
+def test_overflow_norms_are_motion_but_do_not_drag_the_threshold_up() -> None:
+    rng = np.random.default_rng(8)
+    base = _bimodal_norms(rng, 6000, (0.2, 1.0))
+    shocks = np.where(rng.random(len(base)) < 0.15, 30.0, base)  # a sixth of samples off-range
+    ignore = OtsuDetector(NO_HOLD_OTSU)
+    states = _feed(ignore, shocks)
+    assert 0.3 < ignore.threshold_m_s2 < 0.9
+    assert all(s == 1 for s, x in zip(states, shocks, strict=True) if x > 5.0)
+    last_bin = OtsuDetector(OtsuSettings(hold=HoldSettings(), overflow="last_bin"))
+    _feed(last_bin, shocks)
+    assert last_bin.threshold_m_s2 > 1.5  # the false third mode at the range's end
