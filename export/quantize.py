@@ -220,18 +220,32 @@ def _grid(x: float, bits: int, up: bool) -> float:
     return max(1.0, math.ceil(q) if up else math.floor(q)) / 2.0**bits
 
 
+MAX_GRID_MOVE = 0.25  # a ratio may move at most this far (relative) to find a reachable point
+
+
 def _on_grid(value: float, bits: int, up: bool, guess: Any, f: Any) -> np.float32:
     """A float32 s with f(s) == r, r the first point of the 2^-bits grid from ``value``
-    (rounding ``up`` or down) that has one; ``guess(r)`` starts the search."""
+    (rounding ``up`` or down) that has one; ``guess(r)`` starts the search.
+
+    Not every grid point is reachable: when the float32 product inside ``f``
+    falls in a binade coarser than its result's, ``f`` skips values, and for a
+    small ratio (few grid steps per unit) a run of 20 consecutive grid points
+    can be skipped (seen on a trained TCN: a ratio of 0.0028 moved 10.8 %).
+    The search walks the grid up to :data:`MAX_GRID_MOVE` away from ``value``
+    (at least 16 points).
+    """
     r = _grid(value, bits, up)
-    for _ in range(16):
+    step = 2.0**-bits if up else -(2.0**-bits)  # up only ever coarsens: no new clipping
+    for _ in range(max(16, math.ceil(MAX_GRID_MOVE * abs(value) / 2.0**-bits))):
         got = _solve(np.float32(r), guess(r), f)
         if got is not None:
             return got
-        r += 2.0**-bits if up else -(2.0**-bits)  # only ever coarser: no new clipping
+        r += step
         if r <= 0:
             break
-    raise ModelArtifactError(f"cannot place scale ratio {value:g} on the 2^-{bits} grid")
+    raise ModelArtifactError(
+        f"cannot place scale ratio {value:g} on the 2^-{bits} grid within "
+        f"{MAX_GRID_MOVE:.0%} of it")
 
 
 def add_grid_bits(ratio_a: float, ratio_b: float) -> int:

@@ -212,7 +212,23 @@ def cmd_export(args: argparse.Namespace) -> int:
     for name in sorted(s.files):
         print(f"  {s.files[name]}")
     if s.report is not None:
-        print(s.report.get("summary_line", ""))
+        acc, tot = s.report["accuracy"], s.report["totals"]
+        ex = s.report["exactness"]
+        print(
+            f"int8 TCN: test accuracy fp32 {acc['fp32_accuracy']:.4f} → int8 "
+            f"{acc['int8_accuracy']:.4f} ({-acc['accuracy_loss_points']:+.2f} points), label "
+            f"agreement {acc['label_agreement']:.4f}; kernels vs onnxruntime: "
+            f"{ex['total_mismatches']} of {ex['total_outputs']:,} outputs "
+            f"differ; flash {tot['flash_bytes']['total']:,} B, activation RAM "
+            f"{tot['activation_ram_bytes']['total']:,} B"
+        )
+    parity = s.out_dir / "int8_parity.json"
+    if parity.is_file():
+        for kind, row in json.loads(parity.read_text()).items():
+            if isinstance(row, dict):
+                print(f"int8 {kind.upper()} ({row['method']}): test accuracy fp32 "
+                      f"{row['fp32_accuracy']:.4f} → int8 {row['int8_accuracy']:.4f}, label "
+                      f"agreement {row['label_agreement']:.4f}")
     print(f"wrote {s.out_dir}/")
     return 0
 

@@ -147,3 +147,17 @@ def test_calibration_reader_batches_and_limits(tiny: Tiny) -> None:
         QuantizeSettings(calibrate_method="kl")
     with pytest.raises(ConfigError, match="no calibration windows"):
         quantize_int8(tiny.fp32, tiny.fp32.with_suffix(".none.onnx"), np.zeros((0, WINDOW, 3)))
+
+
+def test_grid_search_walks_past_a_run_of_unreachable_points() -> None:
+    """A trained TCN's conv (s_x, s_y below) needed its ratio 0.00283 moved 20 grid
+    points up: float32(s_x·s) skips values, so the first 20 are unreachable."""
+    from pluto.export.quantize import _on_grid
+
+    s_x, s_y = np.float32(0.01889941655099392), np.float32(0.024992462247610092)
+    value = 0.0028304438332433183
+    s = _on_grid(value, 16, True, lambda r: r * float(s_y) / float(s_x),
+                 lambda w: np.float32(np.float32(s_x * w) / s_y))
+    m = float(np.float32(np.float32(s_x * s) / s_y))
+    assert m * 2**16 == round(m * 2**16)  # on the grid, exactly
+    assert value < m < 1.25 * value
