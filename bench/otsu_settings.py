@@ -48,7 +48,7 @@ def main() -> None:
         accs = [_accuracy(st, s) for s in train]
         rows.append((float(np.mean(accs)), st))
         print(f"overflow {st.overflow:8s} floor {st.min_threshold_m_s2:.1f} m/s²  memory "
-              f"{st.memory_samples:6d}  train mean {np.mean(accs):.3f}  "
+              f"{st.memory_samples:6d}  train mean {np.mean(accs):.4f}  "
               f"({' '.join(f'{a:.3f}' for a in accs)})", flush=True)
     best, chosen = max(rows, key=lambda r: r[0])
     print(f"best train mean {best:.4f}: overflow={chosen.overflow} "
