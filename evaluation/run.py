@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from pluto.evaluation import detectors, figures, metrics, navigation
 from pluto.evaluation.report import Check, DetectorResult, Results, write
-from pluto.recordings import dataset
+from pluto.recordings import atomic, dataset
 from pluto.runtime.errors import PlutoError
 
 DEVICE_HZ = 10.0
@@ -176,10 +176,30 @@ def evaluate(
     """Run everything and write the report into ``out``; returns the results.
 
     ``real_data``: a ClassyGlass folder for the real-data sanity section
-    (:mod:`pluto.evaluation.realdata`); skipped when ``None`` or missing.
+    (:mod:`pluto.evaluation.realdata`); skipped when ``None``, an error
+    (:class:`PlutoError`) when given but missing. The report is built in a
+    temporary sibling folder and renamed to ``out`` when complete; an ``out``
+    holding an earlier report is replaced, any other non-empty ``out`` is
+    refused.
     """
+    if real_data is not None and not Path(real_data).is_dir():
+        raise PlutoError(f"{real_data}: real-data folder not found; expected the "
+                         "ClassyGlass recordings (classyglass_exp*_*.csv)")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()) and not (out / "report.json").is_file():
+        raise PlutoError(f"{out}: folder exists, is not empty and holds no Pluto report; "
+                         "expected a new or report folder for --out")
+    with atomic.output_dir(out, overwrite=True) as tmp:
+        return _evaluate_into(tmp, data_root, artifacts, stf, real_data)
+
+
+def _evaluate_into(
+    out: Path,
+    data_root: Path,
+    artifacts: Path | None,
+    stf: navigation.StfSettings,
+    real_data: Path | None,
+) -> Results:
     raw, md, subject = _test_subject(Path(data_root))
     art = find_artifacts(artifacts)
     labels = run_detectors(md, art)
@@ -209,7 +229,7 @@ def evaluate(
     if missing:
         notes.append(f"Not evaluated (no artefacts): {', '.join(sorted(missing))}.")
     r = Results(data_source(Path(data_root)), subject, res, drift, _checks(res, drift), notes=notes)
-    if real_data is not None and Path(real_data).is_dir():
+    if real_data is not None:
         from pluto.evaluation.realdata import sanity_rows
 
         models = {k: v for k, v in art.onnx.items() if not k.endswith("int8")}

@@ -95,6 +95,14 @@ def add_all(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="where everything goes")
     p.add_argument("--quick", action="store_true", help="a tiny set (2 subjects, 1 minute)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--real-data",
+        type=Path,
+        default=None,
+        help="ClassyGlass folder for the report's real-data section (default: "
+        "../shared/data/classyglass_head_imu if it exists)",
+    )
+    p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
     p.set_defaults(func=cmd_demo)
 
 
@@ -250,5 +258,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from pluto import demo
 
-    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress())
+    real = args.real_data
+    if real is None and not args.no_real_data and demo.DEFAULT_REAL_DATA.is_dir():
+        real = demo.DEFAULT_REAL_DATA
+    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress(),
+             real_data=None if args.no_real_data else real)
     return 0

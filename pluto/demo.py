@@ -5,6 +5,10 @@ LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
 report) → [firmware simulation and hardware-in-the-loop replay slot in here
 when they are built] → evaluation report. Nothing needs hardware, a network
 or a GPU. Everything goes under ``out`` (replaced on each run).
+
+With ``real_data`` (the CLI passes :data:`DEFAULT_REAL_DATA` when that folder
+exists) the report gets the real-data sanity section: the demo's detectors on
+the real ClassyGlass head-IMU recordings.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ QUICK = DemoSettings(
     SynthSettings(subjects=2, minutes=1.0), train_minutes=0.3, epochs=1, sequences=4
 )
 
+# the real head-IMU recordings next to this checkout, in the team's workspace layout
+DEFAULT_REAL_DATA = Path("../shared/data/classyglass_head_imu")
+
 NOT_BUILT = (
     ("firmware simulation", "cycle-counted MCU simulation of the firmware (not built yet)"),
     ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
@@ -47,7 +54,8 @@ def _stage(k: int, text: str) -> float:
     return time.perf_counter()
 
 
-def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True) -> dict[str, Path]:
+def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
+        real_data: Path | None = None) -> dict[str, Path]:
     """Run every stage into ``out``; returns the paths written, by name."""
     from pluto.evaluation import navigation
     from pluto.evaluation.run import evaluate
@@ -91,12 +99,14 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True)
     for k, (name, what) in enumerate(NOT_BUILT, start=4):
         print(f"[{k}/6] {name}: {what}")
 
-    t0 = _stage(6, "evaluation: paper metrics, tracking-failure drift, report + figures")
+    real = "" if real_data is None else f"; real-data section from {real_data}"
+    t0 = _stage(6, f"evaluation: paper metrics, tracking-failure drift, report + figures{real}")
     rep = evaluate(
         data,
         out / "artifacts",
         out / "report",
         navigation.StfSettings(sequences=d.sequences, seed=seed),
+        real_data,
     )
     written["report"] = out / "report"
     print(f"      {out / 'report'}/ in {time.perf_counter() - t0:.0f} s")
@@ -107,6 +117,11 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True)
         print(f"  {det.name:22s} accuracy {c.accuracy:.3f}  F1 {c.f1:.3f}")
     for row in rep.drift:
         print(f"  drift {row.condition:16s} {row.mean_pct:7.2f} % (σ {row.std_pct:.2f})")
+    for row in rep.real_data:
+        shares = ", ".join(
+            f"{k.removesuffix(' motion %')} {v} %" for k, v in row.items() if k.endswith("motion %")
+        )
+        print(f"  real data, {row['activity']:19s} motion: {shares}")
     if exp.report is not None:
         t = exp.report["totals"]
         print(

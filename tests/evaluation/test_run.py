@@ -57,3 +57,23 @@ def test_real_data_section(small_set: Path, tmp_path: Path) -> None:
     assert set(acts) == {"sitting", "standing_head_turns", "walking"}
     assert acts["walking"] > acts["sitting"]  # the device path sees walking as motion
     assert "Real-data sanity check" in (tmp_path / "report.md").read_text()
+
+
+def test_report_folder_is_replaced_whole_and_foreign_folders_are_refused(
+    small_set: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "rep"
+    evaluate(small_set, None, out, navigation.StfSettings(sequences=2))
+    (out / "stale.png").write_bytes(b"old")  # from an earlier run
+    evaluate(small_set, None, out, navigation.StfSettings(sequences=2))
+    assert not (out / "stale.png").exists() and (out / "report.md").is_file()
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(PlutoError, match="holds no Pluto report"):
+        evaluate(small_set, None, foreign, navigation.StfSettings(sequences=2))
+    assert (foreign / "notes.txt").read_text() == "keep me"
+    with pytest.raises(PlutoError):  # fails midway (no test split): nothing left behind
+        evaluate(tmp_path / "empty", None, tmp_path / "new", navigation.StfSettings(sequences=2))
+    assert not (tmp_path / "new").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]

@@ -69,3 +69,24 @@ def test_synth_md_and_demo_quick(tmp_path: Path, capsys: pytest.CaptureFixture[s
     text = capsys.readouterr().out
     assert "not built yet" in text
     assert (tmp_path / "demo" / "data" / "md" / "test").is_dir()
+    listed = [line.split()[-1].rstrip("/") for line in text.split("written:")[1].splitlines()
+              if line.strip()]
+    assert listed and all(Path(p).exists() for p in listed)
+    from pluto.demo import DEFAULT_REAL_DATA
+
+    report = (tmp_path / "demo" / "report" / "report.md").read_text()
+    # run from the checkout: the real recordings beside it go into the report when present
+    assert ("Real-data sanity check" in report) == DEFAULT_REAL_DATA.is_dir()
+    assert ("real data, walking" in text) == DEFAULT_REAL_DATA.is_dir()
+
+
+def test_eval_with_a_missing_real_data_folder_is_a_one_line_error(tmp_path: Path) -> None:
+    out = tmp_path / "synth"
+    assert main(["data", "synth", "--out", str(out), "--subjects", "2", "--minutes", "0.5"]) == 0
+    proc = subprocess.run(
+        [sys.executable, "-m", "pluto.cli", "eval", "--data", str(out), "--out",
+         str(tmp_path / "rep"), "--sequences", "2", "--real-data", str(tmp_path / "nowhere")],
+        capture_output=True, text=True, check=False,
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "nowhere: real-data folder not found" in proc.stderr
