@@ -117,11 +117,11 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
         print(f"  {det.name:22s} accuracy {c.accuracy:.3f}  F1 {c.f1:.3f}")
     for row in rep.drift:
         print(f"  drift {row.condition:16s} {row.mean_pct:7.2f} % (σ {row.std_pct:.2f})")
-    for row in rep.real_data:
+    for rec in rep.real_data:
         shares = ", ".join(
-            f"{k.removesuffix(' motion %')} {v} %" for k, v in row.items() if k.endswith("motion %")
+            f"{k.removesuffix(' motion %')} {v} %" for k, v in rec.items() if k.endswith("motion %")
         )
-        print(f"  real data, {row['activity']:19s} motion: {shares}")
+        print(f"  real data, {rec['activity']:19s} motion: {shares}")
     if exp.report is not None:
         t = exp.report["totals"]
         print(
