@@ -121,6 +121,7 @@ def export_run(
             accuracy = {
                 **acc,
                 "kernel_accuracy": exact["kernel_accuracy"],
+                "max_weight_scale_increase": q.max_relative_change("weight"),
                 "data": "test split of " + str(data),
             }
             report = model_report(

@@ -12,7 +12,8 @@ that onnxruntime runs the result as integer kernels (:func:`integer_graph_ops`).
   them as int8 (TFLM's convention), zero point − 128: an exact bijection.
 * **Requantisation.** onnxruntime computes round_half_even(float32(acc) ·
   float32(M)), M = s_in·s_w[c]/s_out in float32. :func:`align_scales` moves
-  every conv/dense M onto a 2^-16 grid (raising s_w[c] slightly and
+  every conv/dense M onto a 2^-16 grid (raising s_w[c] — typically by under
+  6 %, at most 25 % where float32 cannot reach the nearer grid points — and
   re-quantising that channel from fp32) and every residual-add ratio onto a
   2^-K grid (K keeps MLAS QLinearAdd's float32 terms exact). Then every float32
   operation onnxruntime performs is exact (accumulators < 2^24 are checked when
@@ -231,8 +232,10 @@ def _on_grid(value: float, bits: int, up: bool, guess: Any, f: Any) -> np.float3
     falls in a binade coarser than its result's, ``f`` skips values, and for a
     small ratio (few grid steps per unit) a run of 20 consecutive grid points
     can be skipped (seen on a trained TCN: a ratio of 0.0028 moved 10.8 %).
-    The search walks the grid up to :data:`MAX_GRID_MOVE` away from ``value``
-    (at least 16 points).
+    The search walks the grid up to :data:`MAX_GRID_MOVE` away from ``value``,
+    or 16 grid points when those are farther (ratios below ~1e-3).
+    :class:`QuantizeResult` records every change; the model report gives the
+    largest.
     """
     r = _grid(value, bits, up)
     step = 2.0**-bits if up else -(2.0**-bits)  # up only ever coarsens: no new clipping
@@ -245,7 +248,7 @@ def _on_grid(value: float, bits: int, up: bool, guess: Any, f: Any) -> np.float3
             break
     raise ModelArtifactError(
         f"cannot place scale ratio {value:g} on the 2^-{bits} grid within "
-        f"{MAX_GRID_MOVE:.0%} of it")
+        f"{MAX_GRID_MOVE:.0%} (or 16 grid points) of it")
 
 
 def add_grid_bits(ratio_a: float, ratio_b: float) -> int:
@@ -362,6 +365,26 @@ def integer_graph_ops(int8_path: Path) -> dict[str, int]:
     return dict(ops)
 
 
+def _quantize_static_qdq(src: Path, dst: Path, reader: Any, settings: QuantizeSettings) -> None:
+    """onnxruntime ``quantize_static`` in QDQ format with this module's recipe (see the
+    module docstring): per-channel symmetric int8 weights, uint8 activations from
+    ``settings``' calibration, strided collection so the calibrator's memory stays
+    bounded. Raises :class:`ConfigError` for an empty ``reader``."""
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    n = len(reader)
+    if n == 0:
+        raise ConfigError("no calibration windows; expected [N, T, C] training windows")
+    method = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
+              "percentile": CalibrationMethod.Percentile}[settings.calibrate_method]
+    stride = max(d for d in range(1, min(settings.stride_batches, n) + 1) if n % d == 0)
+    options = {"ActivationSymmetric": False, "WeightSymmetric": True, "DedicatedQDQPair": True,
+               "CalibStridedMinMax": stride, "CalibPercentile": settings.percentile}
+    quantize_static(str(src), str(dst), reader, quant_format=QuantFormat.QDQ, per_channel=True,
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                    calibrate_method=method, extra_options=options)
+
+
 def quantize_int8(fp32_model: Path | bytes, out_path: Path,
                   windows: NDArray[np.floating[Any]] | Iterable[NDArray[np.floating[Any]]],
                   settings: QuantizeSettings = DEFAULT_QUANTIZE) -> QuantizeResult:
@@ -372,35 +395,17 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
     all-integer graph, :class:`ConfigError` for bad windows.
     """
     import onnx
-    from onnxruntime.quantization import (
-        CalibrationMethod,
-        QuantFormat,
-        QuantType,
-        quantize_static,
-    )
 
     from pluto.export.onnx_export import fold_causal_slices
 
     fp32 = onnx.load_from_string(fp32_model) if isinstance(fp32_model, bytes) else onnx.load(
         str(fp32_model))  # fold (again) in case the caller's exporter did not
     fold_causal_slices(fp32)
-    input_name = fp32.graph.input[0].name
-    method = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
-              "percentile": CalibrationMethod.Percentile}[settings.calibrate_method]
-    reader = calibration_reader(windows, input_name, settings)
-    n = len(reader)
-    if n == 0:
-        raise ConfigError("no calibration windows; expected [N, T, C] training windows")
-    stride = max(d for d in range(1, min(settings.stride_batches, n) + 1) if n % d == 0)
-    options = {"ActivationSymmetric": False, "WeightSymmetric": True, "DedicatedQDQPair": True,
-               "CalibStridedMinMax": stride, "CalibPercentile": settings.percentile}
+    reader = calibration_reader(windows, fp32.graph.input[0].name, settings)
     with tempfile.TemporaryDirectory() as tmp:
         src, dst = Path(tmp) / "fp32.onnx", Path(tmp) / "qdq.onnx"
         onnx.save(fp32, str(src))
-        quantize_static(str(src), str(dst), reader, quant_format=QuantFormat.QDQ,
-                        per_channel=True, activation_type=QuantType.QUInt8,
-                        weight_type=QuantType.QInt8, calibrate_method=method,
-                        extra_options=options)
+        _quantize_static_qdq(src, dst, reader, settings)
         qdq = onnx.load(str(dst))
     changes = align_scales(qdq, fp32, settings) if settings.align else []
     onnx.checker.check_model(qdq)
@@ -417,23 +422,18 @@ def quantize_baseline_int8(fp32_model: Path, out_path: Path, kind: str,
                            settings: QuantizeSettings = DEFAULT_QUANTIZE) -> QuantizeResult:
     """int8 ONNX of a CNN or LSTM baseline, for the host-side comparison only (no payload).
 
-    * ``cnn``: the same static QDQ recipe as :func:`quantize_int8` (per-channel
-      symmetric int8 weights, uint8 activations calibrated on ``windows``) but
-      without the scale alignment, which only matters where a payload must
-      match onnxruntime bit for bit.
+    * ``cnn``: the same static QDQ call as :func:`quantize_int8`
+      (:func:`_quantize_static_qdq`: per-channel symmetric int8 weights, uint8
+      activations calibrated on ``windows`` with ``settings``) but without the
+      scale alignment, which only matters where a payload must match
+      onnxruntime bit for bit.
     * ``lstm``: onnxruntime's *dynamic* quantisation (int8 weights of the LSTM
       and the head; activations quantised per call from their observed range):
       onnxruntime has no static int8 LSTM kernel, and ``DynamicQuantizeLSTM`` is
       what it runs for an int8 LSTM. ``windows`` are not used.
     """
     import onnx
-    from onnxruntime.quantization import (
-        CalibrationMethod,
-        QuantFormat,
-        QuantType,
-        quantize_dynamic,
-        quantize_static,
-    )
+    from onnxruntime.quantization import QuantType, quantize_dynamic
 
     if kind not in BASELINE_KINDS:
         raise ConfigError(f"quantize_baseline_int8 kind={kind!r}: expected one of {BASELINE_KINDS}")
@@ -443,15 +443,7 @@ def quantize_baseline_int8(fp32_model: Path, out_path: Path, kind: str,
         if kind == "cnn":
             fp32 = onnx.load(str(fp32_model))
             reader = calibration_reader(windows, fp32.graph.input[0].name, settings)
-            if len(reader) == 0:
-                raise ConfigError("no calibration windows; expected [N, T, C] training windows")
-            quantize_static(str(fp32_model), str(dst), reader, quant_format=QuantFormat.QDQ,
-                            per_channel=True, activation_type=QuantType.QUInt8,
-                            weight_type=QuantType.QInt8,
-                            calibrate_method=CalibrationMethod.Percentile,
-                            extra_options={"ActivationSymmetric": False,
-                                           "WeightSymmetric": True,
-                                           "CalibPercentile": settings.percentile})
+            _quantize_static_qdq(Path(fp32_model), dst, reader, settings)
             served = reader.windows_served
         else:
             quantize_dynamic(str(fp32_model), str(dst), weight_type=QuantType.QInt8,

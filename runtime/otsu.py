@@ -107,10 +107,10 @@ class OtsuSettings:
         if self.overflow not in OVERFLOW_RULES:
             raise ConfigError(
                 f"OtsuSettings.overflow={self.overflow!r}: expected one of {OVERFLOW_RULES}")
-        if not 0.0 <= self.min_threshold_m_s2 < self.range_max_m_s2:
+        if not 0.0 <= self.min_threshold_m_s2 <= self.initial_threshold_m_s2:
             raise ConfigError(
                 f"OtsuSettings.min_threshold_m_s2={self.min_threshold_m_s2!r}: expected "
-                f"0 <= value < range_max_m_s2={self.range_max_m_s2}"
+                f"0 <= value <= initial_threshold_m_s2={self.initial_threshold_m_s2}"
             )
         if not isinstance(self.hold, HoldSettings):
             raise ConfigError(f"OtsuSettings.hold={self.hold!r}: expected a HoldSettings")

@@ -11,11 +11,13 @@ The motion-detector ("md") flavour of the dataset is made with exactly this
 definition (:func:`preprocess_batch`), and the device runs it per sample
 (:class:`Preprocessor`); both give the same numbers (tested).
 
-*Bad input* (same rule in both paths): a sample whose quaternion or
-acceleration has a NaN/inf component is skipped — the biquad state is left
-as it was, so one bad sample cannot poison every later output — and its
-output repeats the last valid output (zeros before the first valid sample).
-:class:`Preprocessor` counts them in ``nonfinite_count``.
+*Bad input* (same rule in both paths): a sample is skipped when a
+quaternion component is NaN/inf or an acceleration component is NaN/inf or
+beyond ±:data:`ACCEL_ABS_MAX_M_S2` (10⁶ m/s², no reading: a saturating
+headset IMU stops at ±8 g) — the biquad state is left as it was, so one bad
+sample cannot poison every later output — and its output repeats the last
+valid output (zeros before the first valid sample). :class:`Preprocessor`
+counts them in ``nonfinite_count``.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from pluto.runtime.errors import ConfigError
 F64 = NDArray[np.float64]
 
 STANDARD_GRAVITY_M_S2 = 9.80665
+ACCEL_ABS_MAX_M_S2 = 1e6  # beyond this an acceleration component is not a reading
 
 
 @dataclass(frozen=True)
@@ -98,7 +101,7 @@ def highpass_batch(x: F64, settings: PreprocessSettings = DEFAULT_PREPROCESS_SET
     from scipy.signal import sosfilt
 
     x = np.asarray(x, dtype=np.float64)
-    valid = np.all(np.isfinite(x), axis=1) if x.ndim == 2 else np.isfinite(x)
+    valid = np.all(np.isfinite(x), axis=1)
     if not np.any(valid):
         return np.zeros_like(x)
     good = x[valid]
@@ -123,10 +126,12 @@ def preprocess_batch(
     settings: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS,
 ) -> F64:
     """The md flavour's ``ax ay az``: world frame, gravity removed, high-passed, ``[N, 3]``."""
-    world = linear_accel_world(q_world_imu, accel_imu_m_s2, settings)
-    bad_q = ~np.all(np.isfinite(np.asarray(q_world_imu, dtype=np.float64)), axis=1)
-    if np.any(bad_q):
-        world[bad_q] = np.nan  # the row is skipped, as a bad acceleration is
+    q = np.asarray(q_world_imu, dtype=np.float64)
+    acc = np.asarray(accel_imu_m_s2, dtype=np.float64)
+    bad = ~(np.all(np.isfinite(q), axis=1) & np.all(np.abs(acc) <= ACCEL_ABS_MAX_M_S2, axis=1))
+    world = linear_accel_world(np.where(bad[:, None], 1.0, q), np.where(bad[:, None], 0.0, acc),
+                               settings)
+    world[bad] = np.nan  # highpass_batch skips the row
     return highpass_batch(world, settings)
 
 
@@ -161,7 +166,9 @@ class Preprocessor:
         """One sample: unit quaternion ``[4]`` and specific force ``[3]`` m/s² → ``[3]`` m/s²."""
         w, qx, qy, qz = (float(v) for v in q_world_imu)
         vx, vy, vz = (float(v) for v in accel_imu_m_s2)
-        if not math.isfinite(w + qx + qy + qz + vx + vy + vz):
+        lim = ACCEL_ABS_MAX_M_S2
+        if not (math.isfinite(w + qx + qy + qz) and abs(vx) <= lim and abs(vy) <= lim
+                and abs(vz) <= lim):  # NaN fails every comparison
             self.nonfinite_count += 1
             return self.output  # skipped: state untouched, last valid output repeated
         rx, ry, rz = rotation.rotate_xyz(w, qx, qy, qz, vx, vy, vz)

@@ -125,3 +125,19 @@ def test_parity_failure_and_bad_run_raise(pluto_run: Path, tmp_path: Path) -> No
     assert not (tmp_path / "strict" / onnx_export.MANIFEST).exists()
     with pytest.raises(ModelArtifactError, match="missing"):
         onnx_export.export_fp32(tmp_path / "nothing", tmp_path / "out")
+
+
+def test_cli_export_of_a_pluto_run_prints_its_int8_summary(
+        pluto_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pluto.cli import main
+
+    out = tmp_path / "art"
+    assert main(["export", str(pluto_run), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "int8 TCN: test accuracy fp32" in text and "outputs differ" in text
+    for name in ("tcn.onnx", "tcn_int8.onnx", "logit_lstm_step.onnx", "detector_int8.bin",
+                 "detector_int8.h", "manifest.json", "model_report.md"):
+        assert (out / name).is_file() and f"{out / name}" in text
+    report = json.loads((out / "model_report.json").read_text())
+    assert 0.0 <= report["accuracy"]["max_weight_scale_increase"] <= 0.25 + 1e-6
+    assert not (out / "int8_parity.json").exists()  # no CNN/LSTM in a pluto run

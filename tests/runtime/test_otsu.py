@@ -190,7 +190,7 @@ def test_detector_hold_suppresses_a_spike() -> None:
         ("hold", (0, 0)),
         ("overflow", "clip"),
         ("min_threshold_m_s2", -0.1),
-        ("min_threshold_m_s2", 5.0),
+        ("min_threshold_m_s2", 0.31),  # above the initial threshold
     ],
 )
 def test_settings_are_validated(field: str, value: object) -> None:
