@@ -20,7 +20,12 @@ uncalibrated ones as not flagged). Goals (test subject): ≥ 90 % of the
 anomalous time flagged, < 5 % of the clean time flagged. Printed for every
 subject, with the flagged fraction by disturbance size.
 
-    .venv/bin/python bench/anomaly_detection.py [--data DIR] [--all-time]
+    .venv/bin/python bench/anomaly_detection.py [--data DIR] [--all-time] \
+        [--true-soft-iron] [--vector-tolerance-ut X]
+
+``--true-soft-iron`` is an upper-bound experiment: the monitor gets the
+generator's true soft iron as a factory correction (the first fit otherwise
+assumes the identity; the true one is within a few per cent of it).
 """
 
 from __future__ import annotations
@@ -45,11 +50,17 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
     ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: unknown")
     ap.add_argument("--all-time", action="store_true", help="score uncalibrated time too")
+    ap.add_argument("--true-soft-iron", action="store_true",
+                    help="upper bound: give each subject's monitor the generator's true soft "
+                         "iron as its factory soft-iron correction")
+    ap.add_argument("--vector-tolerance-ut", type=float, default=None,
+                    help="override MagCalSettings.vector_tolerance_ut")
     args = ap.parse_args()
     root = tc.dataset_root(args.data)
     test = tc.test_subject(root)
     site = args.site_field_ut if args.site_field_ut > 0 else None
-    settings = AhrsSettings(magnetometer=MagCalSettings(reference_field_ut=site))
+    extra = {} if args.vector_tolerance_ut is None else {
+        "vector_tolerance_ut": args.vector_tolerance_ut}
     print(f"data: {root}; anomalous = disturbance_ut > {THRESHOLD_UT} µT; scored on "
           f"{'all' if args.all_time else 'the calibrated'} time")
     print(f"{'subject':18s} {'calibrated':>10s} {'anomalous':>9s} {'flagged of':>10s} "
@@ -58,6 +69,12 @@ def main() -> None:
     result = {}
     for name in tc.all_subjects(root):
         sub = tc.load_subject(root, name)
+        soft = None
+        if args.true_soft_iron:  # raw = W·B + V: the correction is W⁻¹
+            w = np.asarray(sub.summary["profile"]["soft_iron"], dtype=np.float64)
+            soft = tuple(float(v) for v in np.linalg.inv(w).ravel())
+        settings = AhrsSettings(magnetometer=MagCalSettings(
+            reference_field_ut=site, factory_soft_iron=soft, **extra))
         accel, _ = tc.accel_table(sub)
         run = tc.run_ahrs(sub, settings, accel)
         scored = np.ones(len(sub.t_us), dtype=bool) if args.all_time else run.calibrated

@@ -296,7 +296,12 @@ class MagnetometerMonitor:
         n = min(self._n_collected, self.settings.buffer_samples)
         buf, qbuf = self._buffer[:n], self._buffer_q[:n]
         cal0 = self.calibration
-        soft = np.eye(3) if cal0 is None else np.asarray(cal0.soft_iron).reshape(3, 3)
+        if cal0 is not None:
+            soft = np.asarray(cal0.soft_iron).reshape(3, 3)
+        elif self.settings.factory_soft_iron is not None:
+            soft = np.reshape(self.settings.factory_soft_iron, (3, 3))
+        else:
+            soft = np.eye(3)
         known = np.isfinite(qbuf[:, 0])
         try:
             if np.count_nonzero(known) >= self.settings.min_samples:
@@ -328,5 +333,5 @@ class MagnetometerMonitor:
             try:  # a first calibration: full if the coverage allows, else hard iron
                 return fit_ellipsoid(buf, None, s)
             except MagCalibrationError:
-                return fit_hard_iron(buf, np.eye(3), None, s)
+                return fit_hard_iron(buf, soft, None, s)
         return fit_ellipsoid(buf, None, s)

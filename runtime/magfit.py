@@ -67,6 +67,12 @@ class MagCalSettings:
     ``reference_field_ut`` is the *site's* field strength, a configuration
     value the user sets (a geomagnetic model's value for the location, e.g.
     WMM: 52 µT in Moscow); None (default) means unknown and the fits find it.
+
+    ``factory_soft_iron``: a soft-iron *correction* (row-major 3 × 3, the
+    ``soft_iron`` of :class:`MagCalibration`, ``W⁻¹``) measured at the
+    factory (a tumble test), used by the first fit instead of the identity;
+    head motion alone tilts too little to fit it in the field. None
+    (default): identity.
     """
 
     min_samples: int = 60
@@ -92,6 +98,7 @@ class MagCalSettings:
     collect_min_step_ut: float = 1.0
     min_attitude_ratio: float = 0.05
     refine_interval_us: int = 20_000_000
+    factory_soft_iron: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         times = (self.anomaly_clear_us, self.recalibrate_after_us, self.collect_interval_us,
@@ -113,6 +120,12 @@ class MagCalSettings:
                 min(times) > 0 and self.dip_learn_samples > 0,
             "recalibration_model in ('hard_iron', 'full')":
                 self.recalibration_model in ("hard_iron", "full"),
+            "factory_soft_iron None or 9 finite numbers, invertible":
+                self.factory_soft_iron is None
+                or (len(self.factory_soft_iron) == 9
+                    and all(math.isfinite(v) for v in self.factory_soft_iron)
+                    and abs(float(np.linalg.det(np.reshape(self.factory_soft_iron, (3, 3)))))
+                    > 1e-6),
             "reference_field_ut None or within min_field_ut..max_field_ut":
                 self.reference_field_ut is None
                 or self.min_field_ut <= self.reference_field_ut <= self.max_field_ut,

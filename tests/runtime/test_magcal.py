@@ -258,3 +258,26 @@ def test_refinement_improves_a_first_calibration_in_place() -> None:
     fixed = magcal.MagnetometerMonitor(dataclasses.replace(settings, refine_interval_us=0), off)
     run_monitor(fixed, head_motion(20.0), np.zeros((20 * RATE_HZ, 3)), np.random.default_rng(21))
     assert fixed.refinements == 0 and fixed.calibration == off
+
+
+def test_factory_soft_iron_is_used_by_the_first_fit_and_validated() -> None:
+    base = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
+                                 collect_min_step_ut=0.5, reference_field_ut=FIELD_UT,
+                                 refine_interval_us=0)
+    correction = tuple(np.linalg.inv(SOFT_IRON).ravel().tolist())
+    runs = {}
+    for name, settings in (("identity", base),
+                           ("factory", dataclasses.replace(base, factory_soft_iron=correction))):
+        monitor = magcal.MagnetometerMonitor(settings)
+        run_monitor(monitor, head_motion(30.0), np.zeros((30 * RATE_HZ, 3)),
+                    np.random.default_rng(22))
+        assert monitor.calibration is not None
+        runs[name] = monitor.calibration
+    assert runs["factory"].soft_iron == pytest.approx(correction)
+    assert runs["identity"].soft_iron == pytest.approx(tuple(np.eye(3).ravel()))
+    # with the true correction the first fit's hard iron is right; with identity it is not
+    assert np.abs(np.asarray(runs["factory"].hard_iron_ut) - HARD_IRON_UT).max() < 0.5
+    assert runs["factory"].residual_ut < runs["identity"].residual_ut
+    for bad in ((1.0,) * 8, (0.0,) * 9, (math.nan,) + (1.0,) * 8):
+        with pytest.raises(PlutoError, match="factory_soft_iron"):
+            magcal.MagCalSettings(factory_soft_iron=bad)
