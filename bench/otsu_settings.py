@@ -18,15 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pluto.evaluation.detectors import run_otsu
 from pluto.recordings import dataset
-from pluto.runtime.otsu import DEFAULT_OTSU_SETTINGS, OtsuDetector, OtsuSettings
+from pluto.runtime.otsu import DEFAULT_OTSU_SETTINGS, OtsuSettings
 
 
 def _accuracy(settings: OtsuSettings, subject: dataset.MdSubject) -> float:
-    det = OtsuDetector(settings)
-    t_us = np.rint(subject.inertial.t_s * 1e6).astype(np.int64).tolist()
-    accel = subject.inertial.values[:, :3].tolist()
-    out = np.array([det.step(t, a) for t, a in zip(t_us, accel, strict=True)], np.int8)
+    out = run_otsu(subject.inertial.t_s, subject.inertial.values[:, :3], settings)
     return float(np.mean(out == subject.motion))
 
 

@@ -13,13 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from pluto.runtime.errors import ModelArtifactError
+
+if TYPE_CHECKING:
+    from pluto.runtime.otsu import OtsuSettings
 
 F32 = NDArray[np.float32]
 I8 = NDArray[np.int8]
@@ -127,11 +130,12 @@ def run_pluto(
     return hold(len(accel_m_s2), ends, out)
 
 
-def run_otsu(t_s: NDArray[np.float64], accel_m_s2: NDArray[np.float64]) -> I8:
-    """The adaptive Otsu baseline (runtime defaults), stepped per sample."""
-    from pluto.runtime.otsu import OtsuDetector
+def run_otsu(t_s: NDArray[np.float64], accel_m_s2: NDArray[np.float64],
+             settings: OtsuSettings | None = None) -> I8:
+    """The adaptive Otsu baseline (runtime defaults unless ``settings``), stepped per sample."""
+    from pluto.runtime.otsu import DEFAULT_OTSU_SETTINGS, OtsuDetector
 
-    det = OtsuDetector()
+    det = OtsuDetector(settings or DEFAULT_OTSU_SETTINGS)
     t_us = np.rint(np.asarray(t_s) * 1e6).astype(np.int64).tolist()
     return np.array(
         [det.step(t, a) for t, a in zip(t_us, np.asarray(accel_m_s2).tolist(), strict=True)],
