@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow typecheck clean
+.PHONY: demo test typecheck clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -24,9 +24,6 @@ test: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/python tools/typecheck_tree.py
 	$(BIN)/mypy build/typecheck/pluto
-
-test-slow: $(STAMP)
-	$(BIN)/pytest -m slow
 
 clean:
 	rm -rf $(VENV) build *.egg-info
