@@ -15,7 +15,8 @@ For a run folder written by ``pluto train``:
 CNN and LSTM baselines get fp32 and an int8 ONNX model for the host-side
 comparison (``cnn_int8.onnx`` static QDQ, ``lstm_int8.onnx`` onnxruntime's
 dynamic int8 LSTM; :func:`~pluto.export.quantize.quantize_baseline_int8`) with
-their fp32-vs-int8 parity on the test windows in ``int8_parity.json``; no
+their fp32-vs-int8 parity on the test windows and the int8 file's SHA-256
+in ``int8_parity.json``; no
 payload (the payload format covers the TCN's Conv/Add/Relu/Gemm layers).
 Everything is written into a temporary folder and renamed into place when
 complete.
@@ -109,7 +110,8 @@ def export_run(
                     qb = quantize_baseline_int8(
                         tmp / f"{kind}.onnx", tmp / f"{kind}_int8.onnx", kind, calib)
                 rows[kind] = {**parity(tmp / f"{kind}.onnx", qb.path, x, y),
-                              "method": "static QDQ" if kind == "cnn" else "dynamic"}
+                              "method": "static QDQ" if kind == "cnn" else "dynamic",
+                              "file": qb.path.name, "sha256": runs.sha256(qb.path)}
             atomic.write_bytes(tmp / "int8_parity.json",
                                (json.dumps(rows, indent=1) + "\n").encode("utf-8"))
         if (tmp / "tcn.onnx").is_file():

@@ -141,3 +141,21 @@ def test_cli_export_of_a_pluto_run_prints_its_int8_summary(
     report = json.loads((out / "model_report.json").read_text())
     assert 0.0 <= report["accuracy"]["max_weight_scale_increase"] <= 0.25 + 1e-6
     assert not (out / "int8_parity.json").exists()  # no CNN/LSTM in a pluto run
+
+
+def test_eval_refuses_changed_or_unlisted_onnx_files(pluto_run: Path, tmp_path: Path) -> None:
+    from pluto.evaluation.run import find_artifacts
+
+    out = tmp_path / "art"
+    onnx_export.export_fp32(pluto_run, out)
+    assert find_artifacts(out).onnx["TCN"] == out / "tcn.onnx"  # listed in onnx_fp32.json
+    step = out / "logit_lstm_step.onnx"
+    step.write_bytes(step.read_bytes() + b"\0")  # still loads; but it is not what was exported
+    changed = r"logit_lstm_step\.onnx: SHA-256 .*\(file changed\)"
+    with pytest.raises(ModelArtifactError, match=changed):
+        find_artifacts(out)
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "cnn.onnx").write_bytes((out / "tcn.onnx").read_bytes())
+    with pytest.raises(ModelArtifactError, match=r"cnn\.onnx: no SHA-256 for it"):
+        find_artifacts(stray)
