@@ -4,8 +4,11 @@ Inputs: any Pluto-format dataset root (synthetic or a user's own, with raw
 and md flavours and a ``test`` split) and an artifacts folder written by
 ``pluto export`` (searched recursively for ``cnn.onnx``, ``lstm.onnx``,
 ``tcn.onnx``, their ``*_int8.onnx``, ``logit_lstm_step.onnx`` and payload
-``manifest.json`` bundles; whatever is missing is skipped and said so).
-Outputs ``report.md``, ``report.json`` and PNG figures in ``out``.
+``manifest.json`` bundles; whatever is missing is skipped and said so; every
+file found is checked against the SHA-256 its export listing gives, and a
+changed or unlisted one is refused). Outputs ``report.md``, ``report.json``
+and PNG figures in ``out``, built in a temporary folder and renamed into
+place.
 """
 
 from __future__ import annotations
