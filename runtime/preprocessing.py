@@ -172,6 +172,9 @@ class Preprocessor:
             self.nonfinite_count += 1
             return self.output  # skipped: state untouched, last valid output repeated
         rx, ry, rz = rotation.rotate_xyz(w, qx, qy, qz, vx, vy, vz)
+        if not math.isfinite(rx + ry + rz):  # a finite but absurd quaternion overflowed
+            self.nonfinite_count += 1
+            return self.output  # as the batch path skips a non-finite world row
         world = (
             rx - self._g * self._up[0],
             ry - self._g * self._up[1],

@@ -63,16 +63,17 @@ def test_nonfinite_samples_are_skipped_identically_in_both_paths() -> None:
     q[900, 2] = np.nan
     acc[1200:1210] = np.nan
     acc[700] = (1e308, 1e308, 0.0)  # finite, but no reading: it would overflow the filter
+    q[800] = (0.0, 1e200, 0.0, 0.0)  # finite, but the rotation overflows
     batch = pp.preprocess_batch(q, acc)
     dev = pp.Preprocessor()
     stepped = np.array([dev.step(q[i], acc[i]).copy() for i in range(len(q))])
-    assert dev.nonfinite_count == 14
+    assert dev.nonfinite_count == 15
     assert np.all(np.isfinite(batch))
     np.testing.assert_allclose(stepped, batch, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(batch[0], 0.0)
     np.testing.assert_array_equal(batch[1200:1210], np.repeat(batch[1199:1200], 10, axis=0))
     # skipping leaves the filter as if the bad rows were not there
     keep = np.ones(len(q), bool)
-    keep[[0, 500, 700, 900, *range(1200, 1210)]] = False
+    keep[[0, 500, 700, 800, 900, *range(1200, 1210)]] = False
     clean = pp.preprocess_batch(q[keep], acc[keep])
     np.testing.assert_allclose(batch[keep], clean, rtol=0, atol=1e-12)
