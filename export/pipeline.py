@@ -63,6 +63,7 @@ class ExportSummary:
     files: dict[str, Path]
     fp32: dict[str, Any]
     report: dict[str, Any] | None
+    int8_parity: dict[str, Any] | None = None  # what ``int8_parity.json`` holds, if written
 
 
 def export_run(
@@ -88,6 +89,7 @@ def export_run(
         fp32 = onnx_export.export_fp32(run_dir, tmp)
         files: dict[str, Path] = {}
         report: dict[str, Any] | None = None
+        rows: dict[str, Any] | None = None
         baselines = [k for k in BASELINE_KINDS if (tmp / f"{k}.onnx").is_file()]
         if (tmp / "tcn.onnx").is_file() or baselines:
             window = int(config["windows"]["window_samples"])
@@ -104,7 +106,7 @@ def export_run(
             idx = np.arange(len(test))
             x, y = test.x(idx), test.y(idx)
         if baselines:
-            rows: dict[str, Any] = {"data": "test split of " + str(data)}
+            rows = {"data": "test split of " + str(data)}
             for kind in baselines:
                 with _quiet():
                     qb = quantize_baseline_int8(
@@ -145,4 +147,4 @@ def export_run(
         shutil.copy2(run_dir / "config.json", tmp / "run_config.json")
         files.update({p.name: p for p in tmp.iterdir() if p.is_file()})
     final = {k: out_dir / Path(v).name for k, v in files.items()}
-    return ExportSummary(out_dir, final, fp32, report)
+    return ExportSummary(out_dir, final, fp32, report, rows)

@@ -230,13 +230,11 @@ def cmd_export(args: argparse.Namespace) -> int:
             f"differ; flash {tot['flash_bytes']['total']:,} B, activation RAM "
             f"{tot['activation_ram_bytes']['total']:,} B"
         )
-    parity = s.out_dir / "int8_parity.json"
-    if parity.is_file():
-        for kind, row in json.loads(parity.read_text()).items():
-            if isinstance(row, dict):
-                print(f"int8 {kind.upper()} ({row['method']}): test accuracy fp32 "
-                      f"{row['fp32_accuracy']:.4f} → int8 {row['int8_accuracy']:.4f}, label "
-                      f"agreement {row['label_agreement']:.4f}")
+    for kind, row in (s.int8_parity or {}).items():
+        if isinstance(row, dict):
+            print(f"int8 {kind.upper()} ({row['method']}): test accuracy fp32 "
+                  f"{row['fp32_accuracy']:.4f} → int8 {row['int8_accuracy']:.4f}, label "
+                  f"agreement {row['label_agreement']:.4f}")
     print(f"wrote {s.out_dir}/")
     return 0
 
@@ -258,9 +256,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from pluto import demo
 
-    real = args.real_data
-    if real is None and not args.no_real_data and demo.DEFAULT_REAL_DATA.is_dir():
-        real = demo.DEFAULT_REAL_DATA
-    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress(),
-             real_data=None if args.no_real_data else real)
+    if args.no_real_data:
+        real = None
+    elif args.real_data is not None:
+        real = args.real_data
+    else:
+        real = demo.DEFAULT_REAL_DATA if demo.DEFAULT_REAL_DATA.is_dir() else None
+    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress(), real_data=real)
     return 0
