@@ -129,9 +129,10 @@ def preprocess_batch(
     q = np.asarray(q_world_imu, dtype=np.float64)
     acc = np.asarray(accel_imu_m_s2, dtype=np.float64)
     bad = ~(np.all(np.isfinite(q), axis=1) & np.all(np.abs(acc) <= ACCEL_ABS_MAX_M_S2, axis=1))
-    world = linear_accel_world(np.where(bad[:, None], 1.0, q), np.where(bad[:, None], 0.0, acc),
-                               settings)
-    world[bad] = np.nan  # highpass_batch skips the row
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing row is skipped below
+        world = linear_accel_world(np.where(bad[:, None], 1.0, q),
+                                   np.where(bad[:, None], 0.0, acc), settings)
+    world[bad] = np.nan  # highpass_batch skips the row (and any non-finite one)
     return highpass_batch(world, settings)
 
 
