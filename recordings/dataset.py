@@ -190,6 +190,15 @@ def read_raw_subject(folder: Path, problems: list[Problem] | None = None) -> Raw
     return RawSubject(folder.name, accel, gyro, mag, temp, mocap)
 
 
+def read_factory_tumble(folder: Path) -> Stream | None:
+    """The raw subject's factory magnetometer tumble (``magnetometer_factory.csv``), or
+    None when the folder has none (real recordings usually do not)."""
+    path = Path(folder) / fmt.MAGNETOMETER_FACTORY.file_name
+    if not path.exists():
+        return None
+    return Stream.from_table(fmt.read_table(path, fmt.MAGNETOMETER_FACTORY))
+
+
 def read_md_subject(folder: Path, problems: list[Problem] | None = None) -> MdSubject:
     """Read a motion-detector-flavour subject folder.
 
@@ -270,6 +279,9 @@ def check(path: Path) -> list[Problem]:
     for ref in refs:
         if ref.flavour == "raw":
             read_raw_subject(ref.path, problems)
+            factory = ref.path / fmt.MAGNETOMETER_FACTORY.file_name
+            if factory.exists():
+                fmt.read_table(factory, fmt.MAGNETOMETER_FACTORY, problems)
         else:
             read_md_subject(ref.path, problems)
     return problems

@@ -59,6 +59,10 @@ _T = ("timestamp", "arrival_timestamp")
 ACCELEROMETER = TableSpec("accelerometer.csv", (*_T, "ax", "ay", "az"), Kind.SAMPLES, 20, 10_000)
 GYROSCOPE = TableSpec("gyroscope.csv", (*_T, "wx", "wy", "wz"), Kind.SAMPLES, 20, 10_000)
 MAGNETOMETER = TableSpec("magnetometer.csv", (*_T, "mx", "my", "mz"), Kind.SAMPLES, 1, 10_000)
+# the factory's tumble of the same headset (clean field), for its soft-iron calibration
+MAGNETOMETER_FACTORY = TableSpec(
+    "magnetometer_factory.csv", (*_T, "mx", "my", "mz"), Kind.SAMPLES, 1, 10_000
+)
 TEMPERATURE = TableSpec("temperature.csv", (*_T, "temperature"), Kind.SAMPLES, 0.01, 10_000)
 OPTITRACK = TableSpec(
     "optitrack_gt.csv", (*_T, "rx", "ry", "rz", "tx", "ty", "tz"), Kind.MOCAP, 10, 2_000

@@ -138,14 +138,21 @@ def angle_between(a: F64, b: F64) -> F64:
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
 
-def slerp_pair(q0: F64, q1: F64, u: F64) -> F64:
-    """Spherical-linear interpolation from ``q0 [..., 4]`` to ``q1`` by ``u [...]`` ∈ [0, 1]."""
+def slerp_pair(q0: F64, q1: F64, u: F64, shortest: bool = True) -> F64:
+    """Spherical-linear interpolation from ``q0 [..., 4]`` to ``q1`` by ``u [...]`` ∈ [0, 1].
+
+    ``shortest`` (default) turns through the smaller angle (``q1`` or ``−q1``,
+    whichever is nearer); off, it goes to ``q1`` as given, the long way when
+    ``q0·q1 < 0``: a blend toward a fixed pose from a moving one stays
+    continuous when their relative angle passes 180°."""
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0.0, -q1, q1)
-    theta = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    if shortest:
+        q1 = np.where(dot < 0.0, -q1, q1)
+        dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
     sin_t = np.sin(theta)
     near = sin_t < 1e-9
     w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * theta) / np.where(near, 1.0, sin_t))

@@ -6,6 +6,9 @@ change when another's duration does. Durations split ``minutes`` unevenly
 across subjects (as in a real study). The md flavour is made from the raw
 files' values by the same code as ``pluto data md``.
 
+Each raw subject folder also holds ``magnetometer_factory.csv``: the same
+headset's factory tumble (:func:`factory_stream`), for its soft-iron calibration.
+
 Truth side files, per subject, in ``truth/<split>/<subject>/``:
 ``truth.json`` (the subject profile, bias and field models, a per-0.5 °C bias
 table, anomaly intervals, the activity timeline, the off-head windows when the
@@ -26,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.recordings import atomic, md
+from pluto.recordings import format as fmt
 from pluto.recordings.dataset import RawSubject, Stream, write_md_subject, write_raw_subject
 from pluto.recordings.synth import behaviour, kinematics, sensors
 from pluto.recordings.synth.profile import (
@@ -37,7 +41,7 @@ from pluto.recordings.synth.profile import (
 )
 
 F64 = NDArray[np.float64]
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3  # 3: + magnetometer_factory.csv; don/doff blends continuous
 
 TRUTH_DTYPE = np.dtype(
     [
@@ -98,8 +102,9 @@ def _bias_table(prof: SubjectProfile, temp_c: F64) -> dict[str, Any]:
 
 def generate_subject(
     settings: SynthSettings, index: int, name: str, duration_s: float
-) -> tuple[RawSubject, NDArray[Any], dict[str, Any]]:
-    """One subject's raw recording, per-sample truth and truth summary."""
+) -> tuple[RawSubject, Stream, NDArray[Any], dict[str, Any]]:
+    """One subject's raw recording, its headset's factory tumble
+    (:func:`factory_stream`), per-sample truth and truth summary."""
     rng = np.random.default_rng([settings.seed, index])
     prof = draw_profile(rng, name, duration_s, settings.imu_rate_hz)
     plan = behaviour.plan_body(rng, prof)
@@ -151,7 +156,18 @@ def generate_subject(
             ),
         },
     }
-    return raw, truth, summary
+    return raw, factory_stream(settings, index, prof), truth, summary
+
+
+def factory_stream(settings: SynthSettings, index: int, prof: SubjectProfile) -> Stream:
+    """The headset's factory magnetometer tumble (``magnetometer_factory.csv``).
+
+    Its own seed stream (``[seed, index, 1]``), so adding it left every other
+    file of generator v2 byte-identical; the host clock is the headset's here
+    (arrival = event time)."""
+    rng = np.random.default_rng([settings.seed, index, 1])
+    t, mag = sensors.factory_tumble(rng, prof)
+    return Stream(_r6(t), _r6(t), _r6(mag))
 
 
 def _intervals_by_code(t_s: F64, code: NDArray[Any]) -> list[list[Any]]:
@@ -178,8 +194,10 @@ def write_dataset(
     with atomic.output_dir(Path(out), overwrite=overwrite) as tmp:
         for i in tqdm(range(settings.subjects), desc="synth", unit="subject", disable=not progress):
             split, name = names[i]
-            raw, truth, summary = generate_subject(settings, i, name, float(durs[i]))
+            raw, factory, truth, summary = generate_subject(settings, i, name, float(durs[i]))
             write_raw_subject(tmp / "raw" / split / name, raw)
+            fmt.write_table(tmp / "raw" / split / name / fmt.MAGNETOMETER_FACTORY.file_name,
+                            fmt.MAGNETOMETER_FACTORY, factory.to_values())
             write_md_subject(tmp / "md" / split / name, md.md_from_raw(raw))
             tdir = tmp / "truth" / split / name
             tdir.mkdir(parents=True, exist_ok=True)

@@ -90,7 +90,22 @@ def _take_off(
     m = weight > 0
     w = weight[m, None]
     pos[m] = (1.0 - w) * pos[m] + w * p_tab
-    q[m] = rotation.slerp_pair(q[m], np.broadcast_to(q_tab, (int(m.sum()), 4)), w[:, 0])
+    blends = [(t >= doff) & (t < rest), (t >= don) & (t < end)]
+    q_new = rotation.slerp_pair(q[m], np.broadcast_to(q_tab, (int(m.sum()), 4)), w[:, 0])
+    q_m = q[m]
+    q[m] = q_new
+    for sel in blends:
+        # the worn pose moves: a shortest-arc blend would jump where its angle to the
+        # table pose passes 180°, so each blend keeps the one direction it has midway
+        idx = np.flatnonzero(sel[m])
+        if len(idx) == 0:
+            continue
+        mid = idx[len(idx) // 2]
+        target = q_tab if float(q_m[mid] @ q_tab) >= 0.0 else -q_tab
+        if np.all(q_m[idx] @ target >= 0.0):
+            continue  # never past 180°: the shortest arc is that direction throughout
+        q[np.flatnonzero(m)[idx]] = rotation.slerp_pair(
+            q_m[idx], np.broadcast_to(target, (len(idx), 4)), weight[m][idx], shortest=False)
 
 
 def imu_motion(rng: np.random.Generator, prof: SubjectProfile, plan: BodyPlan) -> ImuMotion:

@@ -12,7 +12,10 @@ constant (every subject starts with a cold headset) and is reported in
 room anomalies (steel near the walls as magnetic dipoles, and transient
 sources near the head), then soft and hard iron, noise and 0.15 µT
 quantisation. Motion capture: 125 Hz poses of the IMU with sub-mm noise,
-missing frames and occlusion gaps.
+missing frames and occlusion gaps. Factory tumble (:func:`factory_tumble`): the
+same headset's magnetometer, 60 s turned through every attitude in the
+factory's clean field, for the soft-iron calibration a headset cannot get
+from head motion.
 """
 
 from __future__ import annotations
@@ -175,6 +178,32 @@ def field_model(rng: np.random.Generator, duration_s: float) -> FieldModel:
     vec = rng.normal(0, 1, (nt, 3))
     vec *= rng.uniform(8, 30, (nt, 1)) / np.linalg.norm(vec, axis=1, keepdims=True)
     return FieldModel(earth, pos, moment, intervals, vec)
+
+
+FACTORY_FIELD_UT = 49.0  # the factory's site, not the lab: the fit must not need the lab's
+FACTORY_INCLINATION_RAD = 66.0 * DEG
+
+
+def factory_tumble(
+    rng: np.random.Generator, prof: SubjectProfile, rate_hz: float = 100.0,
+    duration_s: float = 60.0, turns: int = 30,
+) -> tuple[F64, F64]:
+    """Times ``[N]`` s and raw field ``[N, 3]`` µT of a factory tumble of this headset.
+
+    A fixture turns the headset smoothly through ``turns`` uniformly random
+    attitudes in a clean, uniform field (no room anomalies); the readings go
+    through the headset's own soft and hard iron, noise and quantisation.
+    """
+    n = int(duration_s * rate_hz)
+    t = np.arange(n) / rate_hz
+    keys = rotation.normalize(rng.normal(0.0, 1.0, (turns + 1, 4)))  # uniform on SO(3)
+    q = rotation.slerp_at(np.linspace(0.0, t[-1], turns + 1), keys, t)
+    b_world = FACTORY_FIELD_UT * np.array(
+        [np.cos(FACTORY_INCLINATION_RAD), 0.0, -np.sin(FACTORY_INCLINATION_RAD)])
+    b_imu = rotation.rotate_inverse(q, np.broadcast_to(b_world, (n, 3)))
+    mag = (b_imu @ np.array(prof.soft_iron).T + np.array(prof.hard_iron_ut)
+           + rng.normal(0, prof.mag_noise_ut, (n, 3)))
+    return t, quantise(mag, MAG_LSB_UT, 4900.0)
 
 
 @dataclass(frozen=True)

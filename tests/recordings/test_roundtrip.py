@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from pluto.recordings import dataset
+from pluto.recordings import format as fmt
 from pluto.recordings.synth.generate import TRUTH_DTYPE, write_dataset
 from tests.conftest import SMALL
 
@@ -33,6 +34,10 @@ def test_read_then_write_is_byte_identical(small_set: Path, tmp_path: Path) -> N
         out = tmp_path / ref.flavour / ref.split / ref.name
         if ref.flavour == "raw":
             dataset.write_raw_subject(out, dataset.read_raw_subject(ref.path))
+            factory = dataset.read_factory_tumble(ref.path)
+            assert factory is not None
+            spec = fmt.MAGNETOMETER_FACTORY
+            fmt.write_table(out / spec.file_name, spec, factory.to_values())
         else:
             dataset.write_md_subject(out, dataset.read_md_subject(ref.path))
         for f in sorted(ref.path.iterdir()):
@@ -61,6 +66,7 @@ def test_layout_and_truth_side_files(small_set: Path) -> None:
                 "accelerometer.csv",
                 "gyroscope.csv",
                 "magnetometer.csv",
+                "magnetometer_factory.csv",
                 "temperature.csv",
                 "optitrack_gt.csv",
             ]
@@ -70,6 +76,9 @@ def test_layout_and_truth_side_files(small_set: Path) -> None:
         acc = dataset.read_raw_subject(raw).accel_m_s2
         assert np.array_equal(truth["t_s"], acc.t_s)
         assert (small_set / "truth" / split / name / "truth.json").is_file()
+        tumble = dataset.read_factory_tumble(raw)
+        assert tumble is not None and len(tumble) == 6000  # 60 s at 100 Hz
+    assert dataset.read_factory_tumble(small_set / "md" / "test" / "subject_02") is None
     assert not list(small_set.parent.glob(".*partial*"))
 
 

@@ -37,3 +37,22 @@ def test_slerp_endpoints_and_midpoint() -> None:
     np.testing.assert_allclose(out[0], q0, atol=1e-15)
     np.testing.assert_allclose(rotation.angle_between(out[1], q0), 0.5, atol=1e-12)
     np.testing.assert_allclose(out[2], q1, atol=1e-15)
+
+
+def test_slerp_the_long_way_is_continuous_past_180_degrees() -> None:
+    target = np.array([1.0, 0.0, 0.0, 0.0])
+    # a pose turning about z from 170° to 190° away from the target, blended half way
+    angles = np.radians(np.linspace(170.0, 190.0, 201))
+    moving = rotation.from_axis_angle(np.array([0.0, 0.0, 1.0]), angles)
+    short = rotation.slerp_pair(moving, np.broadcast_to(target, moving.shape), np.full(201, 0.5))
+    fixed = target if float(moving[100] @ target) >= 0.0 else -target
+    long = rotation.slerp_pair(moving, np.broadcast_to(fixed, moving.shape), np.full(201, 0.5),
+                               shortest=False)
+    def steps(q: np.ndarray) -> np.ndarray:
+        return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)),
+                                                  0.0, 1.0)))
+    assert steps(short).max() > 170.0  # the shortest arc flips side at 180°
+    assert steps(long).max() < 0.2  # 0.1° per step of the moving pose, halved
+    same = rotation.slerp_pair(moving[:50], np.broadcast_to(target, (50, 4)), np.full(50, 0.3))
+    assert np.array_equal(same, rotation.slerp_pair(
+        moving[:50], np.broadcast_to(-target, (50, 4)), np.full(50, 0.3)))
