@@ -21,11 +21,12 @@ anomalous time flagged, < 5 % of the clean time flagged. Printed for every
 subject, with the flagged fraction by disturbance size.
 
     .venv/bin/python bench/anomaly_detection.py [--data DIR] [--all-time] \
-        [--true-soft-iron] [--vector-tolerance-ut X]
+        [--soft-iron {factory,identity,true}] [--vector-tolerance-ut X]
 
-``--true-soft-iron`` is an upper-bound experiment: the monitor gets the
-generator's true soft iron as a factory correction (the first fit otherwise
-assumes the identity; the true one is within a few per cent of it).
+``--soft-iron``: the monitor's factory soft-iron correction — ``factory``
+(default: fitted from the headset's factory tumble, ``magnetometer_factory.csv``,
+as the firmware would have it in flash), ``identity`` (none: head motion
+alone cannot fit it) or ``true`` (the generator's own, an upper bound).
 """
 
 from __future__ import annotations
@@ -50,9 +51,9 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
     ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: unknown")
     ap.add_argument("--all-time", action="store_true", help="score uncalibrated time too")
-    ap.add_argument("--true-soft-iron", action="store_true",
-                    help="upper bound: give each subject's monitor the generator's true soft "
-                         "iron as its factory soft-iron correction")
+    ap.add_argument("--soft-iron", choices=tc.SOFT_IRON_CHOICES, default="factory",
+                    help="the monitor's factory soft-iron correction (default: fitted from "
+                         "the factory tumble)")
     ap.add_argument("--vector-tolerance-ut", type=float, default=None,
                     help="override MagCalSettings.vector_tolerance_ut")
     args = ap.parse_args()
@@ -62,17 +63,14 @@ def main() -> None:
     extra = {} if args.vector_tolerance_ut is None else {
         "vector_tolerance_ut": args.vector_tolerance_ut}
     print(f"data: {root}; anomalous = disturbance_ut > {THRESHOLD_UT} µT; scored on "
-          f"{'all' if args.all_time else 'the calibrated'} time")
+          f"{'all' if args.all_time else 'the calibrated'} time; soft iron: {args.soft_iron}")
     print(f"{'subject':18s} {'calibrated':>10s} {'anomalous':>9s} {'flagged of':>10s} "
           f"{'flagged of':>10s}   flagged by disturbance (µT bin: fraction)")
     print(f"{'':18s} {'from s':>10s} {'':>9s} {'anomalous':>10s} {'clean':>10s}")
     result = {}
     for name in tc.all_subjects(root):
         sub = tc.load_subject(root, name)
-        soft = None
-        if args.true_soft_iron:  # raw = W·B + V: the correction is W⁻¹
-            w = np.asarray(sub.summary["profile"]["soft_iron"], dtype=np.float64)
-            soft = tuple(float(v) for v in np.linalg.inv(w).ravel())
+        soft = tc.soft_iron_correction(sub, args.soft_iron)
         settings = AhrsSettings(magnetometer=MagCalSettings(
             reference_field_ut=site, factory_soft_iron=soft, **extra))
         accel, _ = tc.accel_table(sub)

@@ -11,7 +11,9 @@ recording's own sample times:
   hard-iron fit after ~90 s of head motion, refined every 20 s) and flags
   anomalies; the site's field strength ``--site-field-ut`` (default 52 µT,
   DESIGN §3's lab value; a configuration value the user sets, e.g. from
-  WMM; ``0``: unknown) is its only prior;
+  WMM; ``0``: unknown) and the factory soft iron ``--soft-iron`` (default
+  ``factory``: fitted from the headset's factory tumble; ``identity``,
+  ``true``) are its priors;
 * *ours, no mag*: the same chain without the magnetometer;
 * *Fusion + mag* / *Fusion, no mag*: ``imufusion.Ahrs`` (NWU, gain 0.5,
   gyroscope range 2000 °/s, acceleration and magnetic rejection 10°,
@@ -37,7 +39,8 @@ wander over the unflagged samples is printed as context). Goals (test
 subject): tilt RMS ≤ 1°,
 yaw drift ≤ 5 °/h with magnetometer, ours no worse than Fusion on either.
 
-    .venv/bin/python bench/orientation_vs_fusion.py [--data DIR] [--subject NAME]
+    .venv/bin/python bench/orientation_vs_fusion.py [--data DIR] [--subject NAME] \
+        [--soft-iron {factory,identity,true}]
 """
 
 from __future__ import annotations
@@ -108,12 +111,13 @@ def field_heading_wander(sub: tc.Subject, settle_s: float = 10.0) -> tuple[float
     return float(np.polyfit(t[keep], e, 1)[0]) * 3600.0, float(np.abs(e).max())
 
 
-def evaluate(sub: tc.Subject, site_field_ut: float | None
+def evaluate(sub: tc.Subject, site_field_ut: float | None, soft_iron: str = "factory"
              ) -> tuple[dict[str, tc.OrientationScore], str]:
     """All runs' scores on one subject, and a line about our magnetometer calibration."""
     accel, _ = tc.accel_table(sub)
     ours = tc.run_ahrs(sub, AhrsSettings(magnetometer=MagCalSettings(
-        reference_field_ut=site_field_ut)), accel)
+        reference_field_ut=site_field_ut,
+        factory_soft_iron=tc.soft_iron_correction(sub, soft_iron))), accel)
     no_mag = tc.run_ahrs(sub, AhrsSettings(magnetometer=None), accel)
     q_true = sub.truth["q_world_imu"]
     runs = {
@@ -143,16 +147,19 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
     ap.add_argument("--subject", default=None, help="one subject (default: all, test first)")
     ap.add_argument("--site-field-ut", type=float, default=52.0, help="0: unknown")
+    ap.add_argument("--soft-iron", choices=tc.SOFT_IRON_CHOICES, default="factory",
+                    help="the monitor's factory soft-iron correction (default: fitted from "
+                         "the factory tumble)")
     args = ap.parse_args()
     root = tc.dataset_root(args.data)
     site = args.site_field_ut if args.site_field_ut > 0 else None
     names = [args.subject] if args.subject else tc.all_subjects(root)
     test = tc.test_subject(root)
-    print(f"data: {root}; site field {site} µT")
+    print(f"data: {root}; site field {site} µT; soft iron {args.soft_iron}")
     results = {}
     for name in names:
         sub = tc.load_subject(root, name)
-        scores, note = evaluate(sub, site)
+        scores, note = evaluate(sub, site, args.soft_iron)
         results[name] = scores
         slope, worst = field_heading_wander(sub)
         print(f"\n{name}{' (test)' if name == test else ''}: {sub.duration_s:.0f} s, "

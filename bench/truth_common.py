@@ -4,6 +4,11 @@ Loads one subject of a synthetic dataset root (raw files + truth side files)
 as per-IMU-sample streams the firmware sees, and scores orientation
 estimates. Not a bench itself; the scripts next to it import it.
 
+:func:`soft_iron_correction` gives the magnetometer monitor its factory
+soft iron: fitted from the headset's factory tumble (``factory``, what the
+firmware would have in flash), none (``identity``) or the generator's own
+(``true``, an upper bound).
+
 Also runs the firmware's attitude chain (:class:`~pluto.runtime.ahrs.Ahrs`)
 over a subject (:func:`run_ahrs`) with the session's accelerometer
 calibration (:func:`accel_table`).
@@ -26,12 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pluto.recordings.dataset import read_raw_subject
+from pluto.recordings.dataset import read_factory_tumble, read_raw_subject
 from pluto.recordings.synth.generate import write_dataset
 from pluto.recordings.synth.profile import SynthSettings
+from pluto.recordings.synth.sensors import FACTORY_FIELD_UT
 from pluto.runtime import accelcal, rotation
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
 from pluto.runtime.calibration import DEFAULT_CALIBRATION_SETTINGS, SensorTable
+from pluto.runtime.magfit import fit_factory_soft_iron
 
 F64 = NDArray[np.float64]
 UP = np.array([0.0, 0.0, 1.0])
@@ -50,6 +57,7 @@ class Subject:
     temperature_c: F64
     truth: NDArray[Any]
     summary: dict[str, Any]
+    raw_dir: Path
 
     @property
     def duration_s(self) -> float:
@@ -99,7 +107,29 @@ def load_subject(root: Path, name: str) -> Subject:
     if len(truth) != len(t_s) or np.abs(truth["t_s"] - t_s).max() > 1e-6:
         raise ValueError(f"{name}: truth and raw IMU sample times differ")
     return Subject(name, t_us, dt_us, raw.gyro_rad_s.values, raw.accel_m_s2.values, mag,
-                   temperature, truth, summary)
+                   temperature, truth, summary, root / "raw" / split / name)
+
+
+SOFT_IRON_CHOICES = ("factory", "identity", "true")
+
+
+def soft_iron_correction(sub: Subject, how: str) -> tuple[float, ...] | None:
+    """The monitor's ``factory_soft_iron`` for ``how`` in :data:`SOFT_IRON_CHOICES`.
+
+    ``factory``: :func:`~pluto.runtime.magfit.fit_factory_soft_iron` on the
+    subject's ``magnetometer_factory.csv`` with the station's known field
+    strength; ``identity``: None; ``true``: the generator's ``W⁻¹``.
+    """
+    if how == "identity":
+        return None
+    if how == "true":  # raw = W·B + V: the correction is W⁻¹
+        w = np.asarray(sub.summary["profile"]["soft_iron"], dtype=np.float64)
+        return tuple(float(v) for v in np.linalg.inv(w).ravel())
+    tumble = read_factory_tumble(sub.raw_dir)
+    if tumble is None:
+        raise SystemExit(f"{sub.raw_dir}: no magnetometer_factory.csv (a dataset from before "
+                         "it was generated?); regenerate it or pass --soft-iron identity")
+    return fit_factory_soft_iron(tumble.values, FACTORY_FIELD_UT)
 
 
 def tilt_error_deg(q_est: F64, q_true: F64) -> F64:

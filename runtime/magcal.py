@@ -36,9 +36,13 @@ sample and clears after ``anomaly_clear_us`` of good ones.
 *Collection and fits*: a raw sample with its ``q`` goes into a ring of
 ``buffer_samples`` every ``collect_interval_us`` if it moved by at least
 ``collect_min_step_ut`` since the last (a headset on a desk adds one sample,
-not thousands). Without a calibration (from power-on) and, once an anomaly
-has lasted ``recalibrate_after_us``, while recalibrating, a fit is tried
-every ``retry_interval_us`` from ``fit_samples`` on (refusals counted in
+not thousands), and, calibrated, only while not flagged: a refinement fitted
+on the anomalies would fold them into the model (on the default synthetic
+test subject, with the 200 ms hold then in use, that cost 0.8 points of
+false flags and 30 °/h of yaw drift). While recalibrating, every reading
+goes in. Without a calibration (from power-on) and, once an anomaly has
+lasted ``recalibrate_after_us``, while recalibrating, a fit is tried every
+``retry_interval_us`` from ``fit_samples`` on (refusals counted in
 ``failed_fits``): :func:`fit_hard_iron_attitude` when the samples have
 attitudes (hard iron and the world field *vector* at once; the filter
 corrects no yaw meanwhile, so the attitudes come from gyro and
@@ -70,6 +74,7 @@ from pluto.runtime.magfit import (
     MagCalSettings,
     dip_angles_rad,
     fit_ellipsoid,
+    fit_factory_soft_iron,
     fit_hard_iron,
     fit_hard_iron_attitude,
 )
@@ -78,8 +83,8 @@ from pluto.runtime.rotation import rotate_xyz
 F64 = NDArray[np.float64]
 __all__ = [
     "DEFAULT_MAGCAL_SETTINGS", "MagCalSettings", "MagCalibration", "MagCalibrationError",
-    "MagnetometerMonitor", "dip_angles_rad", "fit_ellipsoid", "fit_hard_iron",
-    "fit_hard_iron_attitude",
+    "MagnetometerMonitor", "dip_angles_rad", "fit_ellipsoid", "fit_factory_soft_iron",
+    "fit_hard_iron", "fit_hard_iron_attitude",
 ]
 
 class MagnetometerMonitor:
@@ -175,8 +180,12 @@ class MagnetometerMonitor:
             if q_world_imu is not None and not bad:
                 bad = self._attitude_tests(mx, my, mz, norm, q_world_imu)
             self._update_flag(bad, dt)
-        if self.recalibrating or (s.refine_interval_us and q_world_imu is not None):
+        if self.recalibrating or (s.refine_interval_us and q_world_imu is not None
+                                  and not self.anomaly):
             self._collect(dt, (rx, ry, rz), q_world_imu)
+        elif self.calibration is not None:  # the clocks run on through an anomaly
+            self._since_fit_us += dt
+            self._since_collect_us += dt
         return self.calibration is not None and not self.anomaly
 
     def _attitude_tests(self, mx: float, my: float, mz: float, norm: float,
@@ -261,6 +270,12 @@ class MagnetometerMonitor:
             self._n_collected += 1
         if s.auto_fit and self.fit_pending:
             self.fit_now()
+
+    @property
+    def collected(self) -> int:
+        """Samples collected since the collection (re)started (the ring keeps the last
+        ``buffer_samples``)."""
+        return self._n_collected
 
     @property
     def fit_pending(self) -> bool:

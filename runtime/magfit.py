@@ -58,9 +58,14 @@ class MagCalSettings:
     for the attitude-aided fit). A 20 µT disturbance changes ``‖m‖`` by up to
     20 µT or the dip by up to ~22° (52 µT field): the magnitude and dip
     tolerances (6 µT, 5°) catch it while clean noise (~0.5 µT, a degree of
-    tilt error) stays inside. The vector test's tolerances: 4 µT (a fitted
-    calibration is good to ~1–1.5 µT on the default synthetic set), 6 µT
-    across the horizontal reference (a yaw error of 5° adds 1.4 µT there).
+    tilt error) stays inside. The vector test's tolerances: 4 µT (with a
+    factory soft iron a fitted calibration is good to ~1 µT; the residual
+    runs ~20 % below the true disturbance, which the yaw partly follows),
+    6 µT across the horizontal reference (a yaw error of 5° adds 1.4 µT
+    there); the flag clears after 50 ms of good readings (5 at 100 Hz).
+    Those three were chosen by ``bench/anomaly_settings.py`` (largest
+    worst-case slack against the goals, online, over 11 synthetic subjects
+    of seeds 0–2: all but the default set's test subject).
     Collection: a sample every 150 ms that moved ≥ 1 µT, 600 of them (≥ 90 s
     of head motion) for the first fit; refinement every 20 s.
 
@@ -83,7 +88,7 @@ class MagCalSettings:
     max_field_ut: float = 200.0
     field_tolerance_ut: float = 6.0
     dip_tolerance_rad: float = math.radians(5.0)
-    anomaly_clear_us: int = 200_000
+    anomaly_clear_us: int = 50_000
     recalibrate_after_us: int = 10_000_000
     collect_interval_us: int = 150_000
     buffer_samples: int = 600
@@ -260,6 +265,30 @@ def fit_ellipsoid(
     soft = (vec * np.sqrt(lam / det ** (1.0 / 3.0))) @ vec.T
     field = det ** (-1.0 / 6.0) * sigma
     return _finish(x, up_imu, mu + sigma * centre, soft, field, settings)
+
+
+def fit_factory_soft_iron(
+    mag_ut: F64, factory_field_ut: float | None = None,
+    settings: MagCalSettings = DEFAULT_MAGCAL_SETTINGS,
+) -> tuple[float, ...]:
+    """The soft-iron correction ``W⁻¹`` (row-major 9-tuple) from a factory tumble ``[N, 3]`` µT.
+
+    For :attr:`MagCalSettings.factory_soft_iron`. :func:`fit_ellipsoid` on
+    raw readings taken through every attitude in a clean field (the hard iron
+    it also finds is dropped: it changes after the factory and the field fits
+    find it again). With the station's ``factory_field_ut`` the correction is
+    scaled so the calibrated field has that strength (it then carries the
+    sensor's gain too, det ≠ 1); without, det 1. Raises
+    :class:`MagCalibrationError` (the tumble covered too little, or fits badly).
+    """
+    cal = fit_ellipsoid(mag_ut, None, settings)
+    soft = np.asarray(cal.soft_iron, dtype=np.float64)
+    if factory_field_ut is not None:
+        if not (math.isfinite(factory_field_ut) and factory_field_ut > 0.0):
+            raise MagCalibrationError(
+                f"factory_field_ut={factory_field_ut}: expected a field strength > 0 µT")
+        soft = soft * (factory_field_ut / cal.field_ut)
+    return tuple(float(v) for v in soft)
 
 
 def fit_hard_iron(

@@ -281,3 +281,41 @@ def test_factory_soft_iron_is_used_by_the_first_fit_and_validated() -> None:
     for bad in ((1.0,) * 8, (0.0,) * 9, (math.nan,) + (1.0,) * 8):
         with pytest.raises(PlutoError, match="factory_soft_iron"):
             magcal.MagCalSettings(factory_soft_iron=bad)
+
+
+def test_factory_soft_iron_from_a_tumble() -> None:
+    rng = np.random.default_rng(23)
+    gain = 0.97  # the sensor reads 3 % low: only a known factory field can tell
+    b_imu = rotation.rotate_inverse(calibration_dance(3000, rng), 49.0 * np.array([0.4, 0.0, -0.9])
+                                    / math.hypot(0.4, 0.9))
+    tumble = gain * raw_field(b_imu, rng) + (1.0 - gain) * HARD_IRON_UT
+    scaled = np.reshape(magcal.fit_factory_soft_iron(tumble, 49.0), (3, 3))
+    assert np.allclose(scaled, np.linalg.inv(gain * SOFT_IRON), atol=0.005)
+    unit = np.reshape(magcal.fit_factory_soft_iron(tumble), (3, 3))
+    assert np.linalg.det(unit) == pytest.approx(1.0, abs=1e-9)
+    assert np.allclose(unit, np.linalg.inv(SOFT_IRON), atol=0.005)
+    cap = raw_field(rotation.rotate_inverse(head_motion(30.0), B_WORLD_UT), rng)
+    with pytest.raises(magcal.MagCalibrationError, match="more directions"):
+        magcal.fit_factory_soft_iron(cap, 49.0)  # head motion is no tumble
+    with pytest.raises(magcal.MagCalibrationError, match="factory_field_ut"):
+        magcal.fit_factory_soft_iron(tumble, -1.0)
+
+
+def test_refinement_collects_nothing_while_flagged() -> None:
+    settings = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
+                                     fit_samples=400, refine_interval_us=5_000_000,
+                                     collect_min_step_ut=0.5, reference_field_ut=FIELD_UT)
+    q = head_motion(20.0)
+    dist = np.zeros((len(q), 3))
+    dist[500:1200] = [15.0, -10.0, 5.0]  # 7 s: flagged, shorter than a recalibration
+    monitor = magcal.MagnetometerMonitor(settings, vector_calibration())
+    raw = raw_field(rotation.rotate_inverse(q, B_WORLD_UT + dist), np.random.default_rng(24))
+    counts = []
+    for m, qi in zip(raw.tolist(), q.tolist(), strict=True):
+        monitor.step(DT_US, m, qi)
+        counts.append((monitor.collected, monitor.anomaly))
+    flagged = [c for c, a in counts if a]
+    assert len(flagged) > 600 and max(flagged) == min(flagged)  # nothing went in
+    assert counts[-1][0] > max(flagged)  # and collection resumed after
+    assert monitor.recalibrations == 0 and monitor.refinements >= 1
+    assert np.abs(np.asarray(monitor.calibration.hard_iron_ut) - HARD_IRON_UT).max() < 0.5
