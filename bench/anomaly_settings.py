@@ -100,14 +100,15 @@ def main() -> None:
     keys = [(root, n) for n in tc.all_subjects(root)]
     keys += [(r, n) for r in args.validation for n in tc.all_subjects(r)]
     base = MagCalSettings(reference_field_ut=args.site_field_ut)
-    subs, recorded = {}, {}
+    subs, factory, recorded = {}, {}, {}
     print(f"recording residuals with the default rule (vector {base.vector_tolerance_ut} µT, "
           f"heading {base.heading_tolerance_ut} µT, clear {base.anomaly_clear_us / 1000:.0f} "
           f"ms); test subject {test}, every other subject chooses")
     for r, name in keys:
         key = f"{r.name}/{name}"
         sub = subs[key] = tc.load_subject(r, name)
-        ms = replace(base, factory_soft_iron=tc.soft_iron_correction(sub, "factory"))
+        factory[key] = tc.soft_iron_correction(sub, "factory")  # fitted once per headset
+        ms = replace(base, factory_soft_iron=factory[key])
         res, d, online, period = recorded[key] = residuals(sub, AhrsSettings(magnetometer=ms))
         agree = float(np.mean(replay(res, ms, period) == online))
         print(f"  {key}: {len(d)} judged readings; replay of the default = online flag on "
@@ -136,7 +137,7 @@ def main() -> None:
         for key, sub in subs.items():
             ms = replace(base, vector_tolerance_ut=tv, heading_tolerance_ut=th,
                          anomaly_clear_us=clear,
-                         factory_soft_iron=tc.soft_iron_correction(sub, "factory"))
+                         factory_soft_iron=factory[key])
             _, d, flag, _ = residuals(sub, AhrsSettings(magnetometer=ms))
             sc[key] = score(flag.astype(np.float64), d)
         slack = min(min(h - 0.90, 0.05 - f) for k, (h, f) in sc.items() if k != test)

@@ -190,13 +190,20 @@ def read_raw_subject(folder: Path, problems: list[Problem] | None = None) -> Raw
     return RawSubject(folder.name, accel, gyro, mag, temp, mocap)
 
 
-def read_factory_tumble(folder: Path) -> Stream | None:
+def read_factory_tumble(folder: Path, problems: list[Problem] | None = None) -> Stream | None:
     """The raw subject's factory magnetometer tumble (``magnetometer_factory.csv``), or
-    None when the folder has none (real recordings usually do not)."""
+    None when the folder has none (real recordings usually do not). ``problems``
+    as for :func:`pluto.recordings.format.read_table`."""
     path = Path(folder) / fmt.MAGNETOMETER_FACTORY.file_name
     if not path.exists():
         return None
-    return Stream.from_table(fmt.read_table(path, fmt.MAGNETOMETER_FACTORY))
+    return Stream.from_table(fmt.read_table(path, fmt.MAGNETOMETER_FACTORY, problems))
+
+
+def write_factory_tumble(folder: Path, tumble: Stream) -> None:
+    """Write ``magnetometer_factory.csv`` into a raw subject folder (atomically)."""
+    spec = fmt.MAGNETOMETER_FACTORY
+    fmt.write_table(Path(folder) / spec.file_name, spec, tumble.to_values())
 
 
 def read_md_subject(folder: Path, problems: list[Problem] | None = None) -> MdSubject:
@@ -279,9 +286,7 @@ def check(path: Path) -> list[Problem]:
     for ref in refs:
         if ref.flavour == "raw":
             read_raw_subject(ref.path, problems)
-            factory = ref.path / fmt.MAGNETOMETER_FACTORY.file_name
-            if factory.exists():
-                fmt.read_table(factory, fmt.MAGNETOMETER_FACTORY, problems)
+            read_factory_tumble(ref.path, problems)
         else:
             read_md_subject(ref.path, problems)
     return problems

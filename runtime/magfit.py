@@ -281,12 +281,13 @@ def fit_factory_soft_iron(
     sensor's gain too, det ≠ 1); without, det 1. Raises
     :class:`MagCalibrationError` (the tumble covered too little, or fits badly).
     """
+    if factory_field_ut is not None and not (
+            math.isfinite(factory_field_ut) and factory_field_ut > 0.0):
+        raise MagCalibrationError(
+            f"factory_field_ut={factory_field_ut}: expected a field strength > 0 µT")
     cal = fit_ellipsoid(mag_ut, None, settings)
     soft = np.asarray(cal.soft_iron, dtype=np.float64)
     if factory_field_ut is not None:
-        if not (math.isfinite(factory_field_ut) and factory_field_ut > 0.0):
-            raise MagCalibrationError(
-                f"factory_field_ut={factory_field_ut}: expected a field strength > 0 µT")
         soft = soft * (factory_field_ut / cal.field_ut)
     return tuple(float(v) for v in soft)
 

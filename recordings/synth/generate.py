@@ -29,8 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.recordings import atomic, md
-from pluto.recordings import format as fmt
-from pluto.recordings.dataset import RawSubject, Stream, write_md_subject, write_raw_subject
+from pluto.recordings.dataset import (
+    RawSubject,
+    Stream,
+    write_factory_tumble,
+    write_md_subject,
+    write_raw_subject,
+)
 from pluto.recordings.synth import behaviour, kinematics, sensors
 from pluto.recordings.synth.profile import (
     ACTIVITIES,
@@ -196,8 +201,7 @@ def write_dataset(
             split, name = names[i]
             raw, factory, truth, summary = generate_subject(settings, i, name, float(durs[i]))
             write_raw_subject(tmp / "raw" / split / name, raw)
-            fmt.write_table(tmp / "raw" / split / name / fmt.MAGNETOMETER_FACTORY.file_name,
-                            fmt.MAGNETOMETER_FACTORY, factory.to_values())
+            write_factory_tumble(tmp / "raw" / split / name, factory)
             write_md_subject(tmp / "md" / split / name, md.md_from_raw(raw))
             tdir = tmp / "truth" / split / name
             tdir.mkdir(parents=True, exist_ok=True)

@@ -91,9 +91,8 @@ def _take_off(
     w = weight[m, None]
     pos[m] = (1.0 - w) * pos[m] + w * p_tab
     blends = [(t >= doff) & (t < rest), (t >= don) & (t < end)]
-    q_new = rotation.slerp_pair(q[m], np.broadcast_to(q_tab, (int(m.sum()), 4)), w[:, 0])
-    q_m = q[m]
-    q[m] = q_new
+    q_m = q[m]  # a copy: the worn pose
+    q[m] = rotation.slerp_pair(q_m, np.broadcast_to(q_tab, (len(q_m), 4)), w[:, 0])
     for sel in blends:
         # the worn pose moves: a shortest-arc blend would jump where its angle to the
         # table pose passes 180°, so each blend keeps the one direction it has midway

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from pluto.recordings import dataset
-from pluto.recordings import format as fmt
 from pluto.recordings.synth.generate import TRUTH_DTYPE, write_dataset
 from tests.conftest import SMALL
 
@@ -36,8 +35,7 @@ def test_read_then_write_is_byte_identical(small_set: Path, tmp_path: Path) -> N
             dataset.write_raw_subject(out, dataset.read_raw_subject(ref.path))
             factory = dataset.read_factory_tumble(ref.path)
             assert factory is not None
-            spec = fmt.MAGNETOMETER_FACTORY
-            fmt.write_table(out / spec.file_name, spec, factory.to_values())
+            dataset.write_factory_tumble(out, factory)
         else:
             dataset.write_md_subject(out, dataset.read_md_subject(ref.path))
         for f in sorted(ref.path.iterdir()):
