@@ -87,13 +87,15 @@ class Miss:
 
 @dataclass
 class TaskLog:
-    """Per finished job (same order): event, release, start, finish, charged cycles."""
+    """Per finished job (same order): event, release, start, finish, charged cycles;
+    ``body``: the body cycles of every started job (the cost model's charge)."""
 
     event: list[int] = field(default_factory=list)
     release: list[int] = field(default_factory=list)
     start: list[int] = field(default_factory=list)
     finish: list[int] = field(default_factory=list)
     charged: list[int] = field(default_factory=list)
+    body: list[int] = field(default_factory=list)
     releases: int = 0
 
 
@@ -168,6 +170,7 @@ class Engine:
         self.logs = [TaskLog() for _ in self.tasks]
         self.misses: list[Miss] = []
         self.irq_counts = [0] * len(self.irqs)
+        self.irq_worst = [0] * len(self.irqs)  # largest handler end − arrival, per source
         self.ring_depth = 0
         self.ring_high_water = 0
         self.ring_overflows = 0
@@ -203,6 +206,8 @@ class Engine:
             self.now = start + irq.cycles
             self.isr_cycles += irq.cycles
             self.irq_counts[s] += 1
+            if self.now - t > self.irq_worst[s]:
+                self.irq_worst[s] = self.now - t
             if self.trace:
                 self.irq_log.append((s, t, start, self.now))
             if irq.feeds is not None:
@@ -256,6 +261,7 @@ class Engine:
                     if self.trace:
                         self.ring_log.append((now, self.ring_depth))
                 body = wl.on_start(self, ti, job)
+                logs[ti].body.append(body)
                 job[REMAINING] = body + (cs if ti != cur else 0)
                 job[CHARGED] = job[REMAINING]
             elif ti != cur:

@@ -1,0 +1,188 @@
+"""Response-time analysis: the analytic bound to print beside the simulated worst case.
+
+For task *i* (fixed priority, level-*i* busy period, arbitrary deadlines;
+Tindell, Burns & Wellings 1994, with Lehoczky's busy-period jobs)::
+
+    w_q = (q+1)·(C_i + cs) + B_i + Σ_k ⌈(w_q + J_k)/T_k⌉·C_k      interrupt handlers k
+                                  + Σ_j ⌈(w_q + J_j)/T_j⌉·(C_j + 2cs)   higher tasks j
+    R_i = max over q of (w_q − q·T_i + J_i),   q = 0, 1, … while w_q + J_i > (q+1)·T_i
+
+``cs`` is the context switch: a job pays one to start, and each higher-priority
+job one for itself plus one for resuming the job it preempted. ``B_i`` is the
+longest non-preemptible job of a lower-priority task (a flash operation), plus
+its switch. Handlers preempt everything and do not nest, so a handler's own
+bound is its cost plus the other sources' handlers in its window.
+
+**Arrival models.** Each source is reduced to (T, J) from its own event cycles
+(:func:`arrival_model`): T = the mean interval (whole cycles) and J = the spread
+of ``t_k − k·T``, so every event lies in ``[φ + kT, φ + kT + J]`` and at most
+⌈(Δ + J)/T⌉ fall in any window Δ — sound for drops, jitter and bursts alike. The
+shortest gap *g* gives a second sound count ⌈Δ/g⌉; the smaller one is used,
+and the printed term names the model it came from. ``C`` is the largest job
+cost the run charged (the cost model's worst case over the jobs that occurred,
+or the profile's measured figure). ``R`` is None when the busy period does not
+end (utilisation ≥ 1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MAX_JOBS = 100_000
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """Arrival model of an event sequence: mean period, jitter, shortest gap (cycles)."""
+
+    period: int
+    jitter: int
+    min_gap: int
+
+    def count(self, window: int) -> tuple[int, str]:
+        """Upper bound on events in any window of ``window`` cycles, and the model used."""
+        a = -(-(window + self.jitter) // self.period)
+        if self.min_gap > 0:
+            b = -(-window // self.min_gap)
+            if b < a:
+                return b, f"⌈R/{self.min_gap}⌉"
+        return a, f"⌈(R+{self.jitter})/{self.period}⌉"
+
+
+def arrival_model(times: Sequence[int]) -> Arrival | None:
+    """(T, J, g) of non-decreasing event cycles; None for fewer than two events."""
+    t = np.asarray(times, dtype=np.int64)
+    if len(t) < 2:
+        return None
+    period = max(int((t[-1] - t[0]) // (len(t) - 1)), 1)
+    d = t - np.arange(len(t), dtype=np.int64) * period
+    return Arrival(period, int(d.max() - d.min()), int(np.diff(t).min()))
+
+
+@dataclass(frozen=True)
+class Entity:
+    """One analysed thing, in priority order (handlers first): cost C, arrival, deadline."""
+
+    name: str
+    cycles: int
+    arrival: Arrival | None
+    deadline: int
+    preemptible: bool = True
+    is_irq: bool = False
+
+
+@dataclass
+class Term:
+    """One interference term: count × cost; ``model`` the ceiling expression used."""
+
+    name: str
+    count: int
+    cost: int
+    model: str
+
+    @property
+    def total(self) -> int:
+        return self.count * self.cost
+
+
+@dataclass
+class Bound:
+    """The bound of one entity, every term kept; ``response`` None when unbounded."""
+
+    name: str
+    cycles: int
+    switch: int
+    blocking: int
+    jobs_in_busy_period: int
+    terms: list[Term] = field(default_factory=list)
+    response: int | None = None
+    jitter: int = 0
+    deadline: int = 0
+    busy: int = 0
+    period: int = 0
+
+
+def _interference(w: int, others: Sequence[Entity], add: Sequence[int]) -> list[Term]:
+    out = []
+    for e, extra in zip(others, add, strict=True):
+        if e.arrival is None:  # one event at most
+            out.append(Term(e.name, 1, e.cycles + extra, "1"))
+            continue
+        n, model = e.arrival.count(w)
+        out.append(Term(e.name, n, e.cycles + extra, model))
+    return out
+
+
+def analyse(entities: Sequence[Entity], context_switch: int) -> list[Bound]:
+    """Bounds for every entity (handlers, then tasks by descending priority)."""
+    irqs = [e for e in entities if e.is_irq]
+    tasks = [e for e in entities if not e.is_irq]
+    out = []
+    for e in irqs:
+        others = [o for o in irqs if o is not e]
+        w = e.cycles
+        terms: list[Term] = []
+        for _ in range(MAX_JOBS):
+            terms = _interference(w, others, [0] * len(others))
+            nw = e.cycles + sum(t.total for t in terms)
+            if nw == w:
+                break
+            w = nw
+        out.append(Bound(e.name, e.cycles, 0, 0, 1, terms, w, 0, e.deadline, w))
+    for i, e in enumerate(tasks):
+        hp, lp = tasks[:i], tasks[i + 1:]
+        blocking = max((o.cycles + context_switch for o in lp if not o.preemptible), default=0)
+        own = e.cycles + context_switch
+        period = e.arrival.period if e.arrival is not None else None
+        jit = e.arrival.jitter if e.arrival is not None else 0
+        others = [*irqs, *hp]
+        adds = [0] * len(irqs) + [2 * context_switch] * len(hp)
+        best: Bound | None = None
+        q = 0
+        unbounded = False
+        while q < MAX_JOBS:
+            w = (q + 1) * own + blocking
+            terms = _interference(w, others, adds)
+            for _ in range(MAX_JOBS):
+                terms = _interference(w, others, adds)
+                nw = (q + 1) * own + blocking + sum(t.total for t in terms)
+                if nw == w:
+                    break
+                w = nw
+            else:
+                unbounded = True
+                break
+            r = w - q * (period or 0) + jit
+            if best is None or r > (best.response or 0):
+                best = Bound(e.name, e.cycles, context_switch, blocking, q + 1, terms, r, jit,
+                             e.deadline, w, period or 0)
+            if period is None or w + jit <= (q + 1) * period:
+                break
+            q += 1
+        else:
+            unbounded = True
+        assert best is not None
+        if unbounded:
+            best.response = None
+        out.append(best)
+    return out
+
+
+def formula(b: Bound) -> str:
+    """One line: ``R = C + cs + B + Σ terms = total`` with every number printed."""
+    parts = [f"C {b.cycles}", f"cs {b.switch}"]
+    if b.jobs_in_busy_period > 1:
+        parts[0] = f"{b.jobs_in_busy_period}×(C {b.cycles} + cs {b.switch})"
+        parts.pop(1)
+    parts.append(f"B {b.blocking}")
+    parts += [f"{t.name} {t.model}={t.count}×{t.cost}" for t in b.terms]
+    if b.response is None:
+        return " + ".join(parts) + " = unbounded (utilisation ≥ 1)"
+    tail = f" = {b.busy}"
+    q = b.jobs_in_busy_period - 1
+    if q or b.jitter:
+        tail += f"; R = w − {q}·T {b.period} + J {b.jitter} = {b.response}"
+    return " + ".join(parts) + tail
