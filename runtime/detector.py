@@ -1,9 +1,11 @@
 """The motion-detector seam: the ``Detector`` protocol, the shared hold filter, the registry.
 
-Every detector (adaptive Otsu, the neural detectors, the ground-truth oracle)
-takes one preprocessed world-frame acceleration sample at a time and says
-``STILLNESS`` (0) or ``MOTION`` (1), so the filter task, the simulator and the
-evaluation can swap them by name (:func:`create`). :class:`HoldFilter` is the
+Two kinds of detector say ``STILLNESS`` (0) or ``MOTION`` (1) from preprocessed
+world-frame acceleration: a :class:`Detector` is stepped once per sample
+(adaptive Otsu, the ground-truth oracle); a :class:`WindowDetector` classifies a
+whole window at the device cadence (the int8 payload, ONNX fp32, Pluto —
+:mod:`pluto.runtime.neural`). The firmware, the simulator and the evaluation
+swap them by name (:func:`create`). :class:`HoldFilter` is the
 post-processing they all share: a time hysteresis on the raw class.
 
 Built-in detectors that live in other modules are imported lazily on first use
@@ -46,6 +48,28 @@ class Detector(Protocol):
 
     def step(self, t_us: int, accel_world_m_s2: Vec3) -> int:
         """One sample at event time ``t_us`` (µs), acceleration ``[3]`` m/s² → 0 or 1."""
+        ...
+
+
+@runtime_checkable
+class WindowDetector(Protocol):
+    """A detector that classifies a whole window at the device cadence (the 10 Hz task).
+
+    ``window_samples`` is the window length ``T``; :meth:`classify` takes the
+    window ``[T, 3]`` of preprocessed world-frame acceleration (float32, m/s²),
+    oldest sample first, and returns 0 or 1; ``logits`` ``[2]`` are the last
+    call's. Stateful detectors (Pluto's LSTM) carry state between calls.
+    """
+
+    window_samples: int
+    state: int
+
+    def reset(self) -> None:
+        """Back to the power-on state."""
+        ...
+
+    def classify(self, window_m_s2: NDArray[np.float32]) -> int:
+        """One window ``[T, 3]`` → 0 (stillness) or 1 (motion)."""
         ...
 
 
@@ -160,7 +184,12 @@ class OracleDetector:
 
 
 DETECTORS: dict[str, type[Any]] = {}
-_LAZY_MODULES: dict[str, str] = {"otsu": "pluto.runtime.otsu"}
+_LAZY_MODULES: dict[str, str] = {
+    "otsu": "pluto.runtime.otsu",
+    "int8": "pluto.runtime.neural",
+    "onnx": "pluto.runtime.neural",
+    "pluto": "pluto.runtime.neural",
+}
 
 _C = TypeVar("_C", bound=type[Any])
 
@@ -209,7 +238,7 @@ def detector_class(name: str) -> type[Any]:
         ) from None
 
 
-def create(name: str, **settings: Any) -> Detector:
+def create(name: str, **settings: Any) -> Detector | WindowDetector:
     """Construct the detector registered as ``name`` with keyword arguments ``settings``.
 
     Raises :class:`ConfigError` for an unknown name or arguments the class does
@@ -220,6 +249,7 @@ def create(name: str, **settings: Any) -> Detector:
         det = cls(**settings)
     except TypeError as exc:
         raise ConfigError(f"detector {name!r} ({cls.__qualname__}): bad arguments: {exc}") from exc
-    if not isinstance(det, Detector):
-        raise ConfigError(f"detector {name!r} ({cls.__qualname__}) does not satisfy Detector")
+    if not isinstance(det, Detector | WindowDetector):
+        raise ConfigError(f"detector {name!r} ({cls.__qualname__}) is neither a Detector "
+                          "nor a WindowDetector")
     return det

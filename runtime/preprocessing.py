@@ -23,6 +23,7 @@ counts them in ``nonfinite_count``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,7 +164,8 @@ class Preprocessor:
         self._started = False
         self.output[:] = 0.0
 
-    def step(self, q_world_imu: F64, accel_imu_m_s2: F64) -> F64:
+    def step(self, q_world_imu: Sequence[float] | F64,
+             accel_imu_m_s2: Sequence[float] | F64) -> F64:
         """One sample: unit quaternion ``[4]`` and specific force ``[3]`` m/s² → ``[3]`` m/s²."""
         w, qx, qy, qz = (float(v) for v in q_world_imu)
         vx, vy, vz = (float(v) for v in accel_imu_m_s2)

@@ -154,3 +154,25 @@ def test_default_tcn_fits_the_mcu_budget(tmp_path: Path) -> None:
     assert report["totals"]["flash_bytes"]["total"] <= 256 * 1024
     assert report["totals"]["activation_ram_bytes"]["total"] <= 64 * 1024
     assert report["budget"]["fits"]
+
+
+def test_registered_window_detectors_match_the_batched_references(tiny: Tiny,
+                                                                  bundle: Path) -> None:
+    """``create("int8")`` / ``create("onnx")`` classify one window at a time exactly as the
+    batched interpreter and an onnxruntime batch do."""
+    from pluto.runtime.detector import WindowDetector, create
+    from pluto.runtime.neural import ort_session
+
+    x = tiny.windows[:40]
+    ref, _ = Int8Interpreter(tiny.build.payload, batch=8).run(x)
+    det = create("int8", artifacts=bundle)
+    assert isinstance(det, WindowDetector) and det.window_samples == x.shape[1]
+    for k in range(len(x)):
+        assert det.classify(x[k]) == int(np.argmax(ref[k, 0]))
+        np.testing.assert_array_equal(det.logits, ref[k, 0, :2])  # type: ignore[attr-defined]
+    sess = ort_session(tiny.fp32)
+    batch = np.asarray(sess.run(None, {sess.get_inputs()[0].name: x})[0]).reshape(len(x), -1)
+    fp = create("onnx", model=tiny.fp32)
+    for k in range(len(x)):
+        fp.classify(x[k])  # type: ignore[union-attr]
+        np.testing.assert_allclose(fp.logits, batch[k, :2], rtol=1e-5, atol=1e-5)  # type: ignore[union-attr]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,7 @@ from pluto.runtime.detector import (
     create,
     register,
 )
-from pluto.runtime.errors import ConfigError
+from pluto.runtime.errors import ConfigError, ModelArtifactError
 
 _ORACLE_T_US = np.arange(0, 4_000_000, 8000)  # 125 Hz labels over 4 s
 _ORACLE_LABELS = (np.sin(_ORACLE_T_US / 300_000.0) > 0).astype(int)
@@ -40,7 +41,17 @@ def _input(n: int = 2000) -> tuple[list[int], np.ndarray]:
 
 def test_builtin_detectors_are_registered() -> None:
     assert {"otsu", "oracle"} <= set(available())
-    assert set(available()) == set(FACTORY_KWARGS), "add new detectors to FACTORY_KWARGS"
+    per_sample = {n for n in available() if isinstance(detector.DETECTORS[n], type)
+                  and hasattr(detector.DETECTORS[n], "step")}
+    assert per_sample == set(FACTORY_KWARGS), "add new detectors to FACTORY_KWARGS"
+    assert set(available()) - per_sample == {"int8", "onnx", "pluto"}  # window detectors
+
+
+@pytest.mark.parametrize("name", ["int8", "onnx", "pluto"])
+def test_window_detectors_need_their_artifacts(name: str, tmp_path: Path) -> None:
+    kwargs = {"model": tmp_path / "tcn.onnx"} if name == "onnx" else {"artifacts": tmp_path}
+    with pytest.raises(ModelArtifactError, match=str(tmp_path)):
+        create(name, **kwargs)
 
 
 @pytest.mark.parametrize("name", sorted(FACTORY_KWARGS))
@@ -107,7 +118,7 @@ def test_create_refuses_a_class_that_is_not_a_detector() -> None:
 
     try:
         register("broken")(NotADetector)
-        with pytest.raises(ConfigError, match="does not satisfy Detector"):
+        with pytest.raises(ConfigError, match="neither a Detector nor a WindowDetector"):
             create("broken")
     finally:
         detector.DETECTORS.pop("broken", None)

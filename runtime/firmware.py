@@ -1,0 +1,342 @@
+"""The headset firmware, composed: task bodies the simulator, the HIL device and the evaluation run.
+
+One :class:`Firmware` holds the device's whole state and exposes each task's
+body as a method, so every consumer runs the same code and only *when* each
+body runs differs:
+
+* **IMU interrupt** — delivers an :class:`ImuSample` (the simulator's ring
+  buffer, the bridge's receive loop or :func:`run_offline`'s loop hold it);
+* **filter task** (:meth:`Firmware.filter_step`, every sample): calibration
+  apply → orientation (:class:`~pluto.runtime.ahrs.Ahrs`) → preprocessing →
+  Kalman predict/correct with the applied detector state and the newest
+  tracker velocity; pushes the preprocessed sample into the detector window
+  and returns True when a detector job is released;
+* **detector task** (:meth:`Firmware.detector_step`, at ``device_hz``): any
+  registered :class:`~pluto.runtime.detector.WindowDetector` (the int8
+  payload kernels by default) on the window snapshot of the last release;
+* **calibration task** (:meth:`Firmware.calibration_step`): absorbs a still
+  block into the temperature table and runs a pending magnetometer fit;
+  returns the new table's flash image when it changed;
+* **tracker update** (:meth:`Firmware.push_velocity`): a velocity arrival.
+
+**Hand-off rules** (what makes an offline run and a scheduled run agree):
+
+* a detector verdict on the window released at sample *k* is applied by the
+  filter from the next release (sample *k* + ``stride``) on — double
+  buffering, one device period of latency. The detector job's deadline is
+  therefore its period; a scheduler that misses it changes the result and
+  must report the miss;
+* a tracker velocity is a mailbox: the filter step of a sample with event
+  time ``t_us`` uses the newest velocity with ``arrival_us <= t_us`` that it
+  has not used yet (each measurement corrects once);
+* a per-sample :class:`~pluto.runtime.detector.Detector` (``otsu``,
+  ``oracle``) is stepped inside the filter task and applies at once.
+
+Time is integer µs throughout; the first sample's ``dt`` is the nominal period.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pluto.runtime import detector as registry
+from pluto.runtime.ahrs import DEFAULT_AHRS_SETTINGS, Ahrs, AhrsSettings
+from pluto.runtime.detector import STILLNESS, Detector, WindowDetector
+from pluto.runtime.errors import ConfigError
+from pluto.runtime.kalman import DEFAULT_KALMAN_SETTINGS, KalmanSettings, NavigationFilter
+from pluto.runtime.preprocessing import (
+    DEFAULT_PREPROCESS_SETTINGS,
+    Preprocessor,
+    PreprocessSettings,
+)
+from pluto.runtime.timebase import device_stride
+
+Vec3 = tuple[float, float, float]
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class ImuSample:
+    """One raw IMU sample as the interrupt delivers it (IMU frame).
+
+    ``seq``: sample sequence number (gaps are dropped samples); ``t_us``: event
+    time (µs); ``mag_ut``: None when the magnetometer has no new sample.
+    """
+
+    seq: int
+    t_us: int
+    temperature_c: float
+    gyro_rad_s: Vec3
+    accel_m_s2: Vec3
+    mag_ut: Vec3 | None = None
+
+
+@dataclass(frozen=True)
+class FirmwareSettings:
+    """The firmware's settings, validated at construction.
+
+    ``rate_hz``: nominal IMU rate; ``device_hz``: detector cadence, which must
+    divide ``rate_hz`` (the stride is ``rate_hz // device_hz`` samples);
+    ``detector``: a registry name; ``detector_options``: its keyword arguments
+    besides ``artifacts`` (e.g. ``{"tcn": "onnx"}`` for ``pluto``).
+    """
+
+    rate_hz: int = 500
+    device_hz: int = 10
+    ahrs: AhrsSettings = field(default_factory=lambda: AhrsSettings(
+        magnetometer=DEFAULT_AHRS_SETTINGS.magnetometer, learn_inline=False))
+    preprocess: PreprocessSettings = DEFAULT_PREPROCESS_SETTINGS
+    kalman: KalmanSettings = DEFAULT_KALMAN_SETTINGS
+    detector: str = "int8"
+    detector_options: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        device_stride(self.rate_hz, self.device_hz)  # raises ConfigError if it does not divide
+        if not isinstance(self.detector, str) or not self.detector:
+            raise ConfigError(f"FirmwareSettings.detector={self.detector!r}: expected a name")
+
+    @property
+    def stride(self) -> int:
+        """Samples between detector releases."""
+        return device_stride(self.rate_hz, self.device_hz)
+
+
+DEFAULT_FIRMWARE_SETTINGS = FirmwareSettings()
+
+
+def make_detector(settings: FirmwareSettings, artifacts: Path | None) -> Detector | WindowDetector:
+    """The detector ``settings.detector`` names, built from ``artifacts`` when it needs them."""
+    options = dict(settings.detector_options)
+    registry.detector_class(settings.detector)  # an unknown name fails here, naming the choices
+    if settings.detector in ("int8", "pluto"):
+        if artifacts is None:
+            raise ConfigError(f"detector {settings.detector!r} needs an artefact folder "
+                              "(`pluto export` output)")
+        options.setdefault("artifacts", artifacts)
+    elif settings.detector == "onnx" and artifacts is not None:
+        options.setdefault("model", Path(artifacts) / "tcn.onnx")
+    return registry.create(settings.detector, **options)
+
+
+class Firmware:
+    """The device's state and task bodies (module docstring).
+
+    ``detector``: a ready detector (overrides ``settings.detector``);
+    ``artifacts``: the export folder the named detector loads from;
+    ``ahrs``: a ready :class:`Ahrs` (e.g. with a calibration table from flash).
+    Inspectable: ``detector_state`` (the state the filter applies), ``ahrs``,
+    ``preprocessor``, ``navigation``, ``detector``, ``jobs`` (work counts).
+    """
+
+    def __init__(self, settings: FirmwareSettings = DEFAULT_FIRMWARE_SETTINGS,
+                 detector: Detector | WindowDetector | None = None, *,
+                 artifacts: Path | None = None, ahrs: Ahrs | None = None) -> None:
+        self.settings = settings
+        self.detector = detector if detector is not None else make_detector(settings, artifacts)
+        self._window_kind = isinstance(self.detector, WindowDetector)
+        self.window_samples = int(getattr(self.detector, "window_samples", 0))
+        if self._window_kind and self.window_samples < 1:
+            raise ConfigError(f"detector window_samples={self.window_samples}: expected >= 1")
+        self._given_ahrs = ahrs
+        self.ahrs = ahrs if ahrs is not None else Ahrs(settings.ahrs)
+        self.preprocessor = Preprocessor(settings.preprocess)
+        self.navigation = NavigationFilter(settings.kalman)
+        self._ring = np.zeros((max(self.window_samples, 1), 3), np.float32)
+        self.window_snapshot = np.zeros_like(self._ring)
+        self.reset()
+
+    def reset(self) -> None:
+        """Power-on state (a given ``ahrs`` is kept, with its table, but not re-created)."""
+        if self._given_ahrs is None:
+            self.ahrs = Ahrs(self.settings.ahrs)
+        self.preprocessor.reset()
+        self.navigation.reset()
+        self.detector.reset()
+        self._ring[:] = 0.0
+        self._count = 0
+        self._last_t_us: int | None = None
+        self._pending_verdict: int | None = None
+        self._velocities: deque[tuple[int, Vec3]] = deque()
+        self.detector_state = STILLNESS
+        self.linear_accel_world_m_s2: Vec3 = (0.0, 0.0, 0.0)
+        self.released_at: int | None = None
+        self.jobs = {"samples": 0, "windows": 0, "blocks": 0, "mag_fits": 0,
+                     "table_writes": 0, "velocity_updates": 0, "zero_updates": 0}
+
+    # --- tracker update ---------------------------------------------------------------------
+    def push_velocity(self, arrival_us: int, velocity_world_m_s: Vec3 | None) -> None:
+        """A tracker velocity arrived at ``arrival_us``; None (tracking lost) is ignored.
+        Arrivals must come in time order."""
+        if velocity_world_m_s is not None:
+            self._velocities.append((int(arrival_us), velocity_world_m_s))
+
+    def _take_velocity(self, t_us: int) -> Vec3 | None:
+        q, v = self._velocities, None
+        while q and q[0][0] <= t_us:
+            v = q.popleft()[1]
+        return v
+
+    # --- filter task ------------------------------------------------------------------------
+    def filter_step(self, s: ImuSample) -> bool:
+        """Filter task body for one sample; True when a detector job is released."""
+        t = s.t_us
+        last = self._last_t_us
+        dt_us = 1_000_000 // self.settings.rate_hz if last is None else t - last
+        self._last_t_us = t
+        q = self.ahrs.step(dt_us, s.temperature_c, s.gyro_rad_s, s.accel_m_s2, s.mag_ut)
+        lin = self.preprocessor.step(q, self.ahrs.table.accel_m_s2)
+        a0, a1, a2 = float(lin[0]), float(lin[1]), float(lin[2])
+        self.linear_accel_world_m_s2 = (a0, a1, a2)
+        released = False
+        if self._window_kind:
+            w = self.window_samples
+            row = self._count % w
+            self._ring[row, 0], self._ring[row, 1], self._ring[row, 2] = a0, a1, a2
+            self._count += 1
+            if self._count >= w and (self._count - w) % self.settings.stride == 0:
+                if self._pending_verdict is not None:
+                    self.detector_state = self._pending_verdict
+                    self._pending_verdict = None
+                start = self._count % w  # oldest sample first
+                self.window_snapshot[: w - start] = self._ring[start:]
+                self.window_snapshot[w - start:] = self._ring[:start]
+                self.released_at = s.seq
+                released = True
+        else:
+            self._count += 1
+            self.detector_state = self.detector.step(t, (a0, a1, a2))  # type: ignore[union-attr]
+        still = self.detector_state == STILLNESS
+        nav = self.navigation
+        nav.predict((a0, a1, a2), dt_us, still)
+        v = self._take_velocity(t)
+        nav.update(v, still)
+        self.jobs["samples"] += 1
+        self.jobs["velocity_updates"] += v is not None
+        self.jobs["zero_updates"] += still
+        return released
+
+    # --- detector task ----------------------------------------------------------------------
+    def detector_step(self) -> int:
+        """Detector task body: classify the last released window; the verdict applies from the
+        next release on. Returns the verdict."""
+        if not self._window_kind:
+            raise ConfigError("detector_step: the detector is a per-sample detector, stepped in "
+                              "the filter task")
+        verdict = int(self.detector.classify(self.window_snapshot))  # type: ignore[union-attr]
+        self._pending_verdict = verdict
+        self.jobs["windows"] += 1
+        return verdict
+
+    # --- calibration task -------------------------------------------------------------------
+    @property
+    def calibration_pending(self) -> bool:
+        """A still block to absorb or a magnetometer fit is waiting."""
+        mon = self.ahrs.monitor
+        return self.ahrs.block_pending or (mon is not None and mon.fit_pending)
+
+    def calibration_step(self) -> bytes | None:
+        """Calibration task body; the new bias table's flash image when the table changed."""
+        image = None
+        if self.ahrs.block_pending:
+            self.jobs["blocks"] += 1
+            if self.ahrs.absorb_block():
+                self.jobs["table_writes"] += 1
+                image = self.ahrs.table.to_bytes()
+        mon = self.ahrs.monitor
+        if mon is not None and mon.fit_pending:
+            self.jobs["mag_fits"] += 1
+            mon.fit_now()
+        return image
+
+    # --- outputs ----------------------------------------------------------------------------
+    @property
+    def position_world_m(self) -> Vec3:
+        p = self.navigation.position_world_m
+        return (p[0], p[1], p[2])
+
+    @property
+    def velocity_world_m_s(self) -> Vec3:
+        v = self.navigation.velocity_world_m_s
+        return (v[0], v[1], v[2])
+
+
+@dataclass
+class FirmwareTrace:
+    """Per-sample outputs of a run: ``seq``/``t_us`` ``[N]``, ``detector_state`` ``[N]``
+    (int8, the state the filter applied), ``position_world_m``/``velocity_world_m_s``
+    ``[N, 3]``, ``linear_accel_world_m_s2`` ``[N, 3]``; ``verdicts`` ``[(seq of the release,
+    verdict)]``; ``table_writes`` ``[(seq, image)]``; ``jobs`` the work counts."""
+
+    seq: NDArray[np.int64]
+    t_us: NDArray[np.int64]
+    detector_state: NDArray[np.int8]
+    position_world_m: F64
+    velocity_world_m_s: F64
+    linear_accel_world_m_s2: F64
+    verdicts: list[tuple[int, int]]
+    table_writes: list[tuple[int, bytes]]
+    jobs: dict[str, int]
+
+
+class TraceRecorder:
+    """Collects per-sample outputs into preallocated arrays (``n`` samples at most)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = 0
+        self.seq = np.zeros(n, np.int64)
+        self.t_us = np.zeros(n, np.int64)
+        self.state = np.zeros(n, np.int8)
+        self.pos = np.zeros((n, 3))
+        self.vel = np.zeros((n, 3))
+        self.lin = np.zeros((n, 3))
+        self.verdicts: list[tuple[int, int]] = []
+        self.table_writes: list[tuple[int, bytes]] = []
+
+    def sample(self, fw: Firmware, s: ImuSample) -> None:
+        """Record ``fw``'s outputs after its filter step on ``s``."""
+        i = self.n
+        self.seq[i], self.t_us[i], self.state[i] = s.seq, s.t_us, fw.detector_state
+        self.pos[i] = fw.navigation.position_world_m
+        self.vel[i] = fw.navigation.velocity_world_m_s
+        self.lin[i] = fw.linear_accel_world_m_s2
+        self.n = i + 1
+
+    def finish(self, fw: Firmware) -> FirmwareTrace:
+        n = self.n
+        return FirmwareTrace(self.seq[:n].copy(), self.t_us[:n].copy(), self.state[:n].copy(),
+                             self.pos[:n].copy(), self.vel[:n].copy(), self.lin[:n].copy(),
+                             self.verdicts, self.table_writes, dict(fw.jobs))
+
+
+def run_offline(fw: Firmware, samples: Sequence[ImuSample],
+                velocities: Sequence[tuple[int, Vec3 | None]] = ()) -> FirmwareTrace:
+    """The reference ordering, with no timing: per sample, deliver the velocities that have
+    arrived, the filter step, the detector job at once if released, the calibration job if
+    pending. ``velocities``: ``(arrival_us, velocity)`` in arrival order."""
+    rec = TraceRecorder(len(samples))
+    vi, nv = 0, len(velocities)
+    last = None
+    for s in samples:
+        if last is not None and s.t_us <= last:
+            raise ConfigError(f"sample seq {s.seq}: t_us {s.t_us} is not after {last}; "
+                              "expected strictly increasing event times")
+        last = s.t_us
+        while vi < nv and velocities[vi][0] <= s.t_us:
+            fw.push_velocity(*velocities[vi])
+            vi += 1
+        released = fw.filter_step(s)
+        rec.sample(fw, s)
+        if released:
+            rec.verdicts.append((s.seq, fw.detector_step()))
+        if fw.calibration_pending:
+            image = fw.calibration_step()
+            if image is not None:
+                rec.table_writes.append((s.seq, image))
+    return rec.finish(fw)

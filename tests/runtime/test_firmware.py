@@ -1,0 +1,152 @@
+"""The firmware composition (``pluto.runtime.firmware``) and the device's view of a recording.
+
+References: the parts composed by hand (Ahrs → Preprocessor → NavigationFilter,
+as ``bench/firmware_path_speed.py`` did before the composition existed), the
+hand-off rules worked out on a hand-built window detector, and the
+timebase's refusal of rates the cadence does not divide.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pluto.recordings.dataset import read_raw_subject
+from pluto.recordings.device_input import imu_samples, tracker_velocities
+from pluto.runtime.ahrs import Ahrs
+from pluto.runtime.detector import MOTION, STILLNESS, create
+from pluto.runtime.errors import ConfigError, RecordingFormatError
+from pluto.runtime.firmware import Firmware, FirmwareSettings, ImuSample, run_offline
+from pluto.runtime.kalman import NavigationFilter
+from pluto.runtime.preprocessing import Preprocessor
+from pluto.runtime.timebase import device_stride, rate_hz, seconds_to_us, us_to_seconds
+
+
+class EnergyWindow:
+    """A real (if simple) window detector: motion when the window's mean ‖a‖ exceeds 0.3 m/s².
+    Records the windows it saw, so the test can check the snapshot."""
+
+    def __init__(self, window_samples: int = 20) -> None:
+        self.window_samples = window_samples
+        self.seen: list[np.ndarray] = []
+        self.state = STILLNESS
+
+    def reset(self) -> None:
+        self.state = STILLNESS
+        self.seen = []
+
+    def classify(self, window_m_s2: np.ndarray) -> int:
+        self.seen.append(window_m_s2.copy())
+        self.state = MOTION if float(np.linalg.norm(window_m_s2, axis=1).mean()) > 0.3 else 0
+        return self.state
+
+
+@pytest.fixture(scope="module")
+def test_raw(small_set: Path):  # type: ignore[no-untyped-def]
+    return read_raw_subject(next((small_set / "raw" / "test").iterdir()))
+
+
+def test_timebase() -> None:
+    assert device_stride(500, 10) == 50 and device_stride(100.3, 10) == 10
+    for bad in (505, 7, 0, -500, float("nan"), "x"):
+        with pytest.raises(ConfigError):
+            device_stride(bad, 10)
+    with pytest.raises(ConfigError, match="does not divide"):
+        FirmwareSettings(rate_hz=125)
+    assert seconds_to_us([0.0015, 2.0]).tolist() == [1500, 2_000_000]
+    assert us_to_seconds(1500) == 0.0015
+    assert rate_hz([0.0, 0.002, 0.004, 0.0065]) == pytest.approx(500.0)
+    with pytest.raises(ConfigError, match="at least 2"):
+        rate_hz([1.0])
+
+
+def test_device_input(test_raw) -> None:  # type: ignore[no-untyped-def]
+    s = imu_samples(test_raw)
+    assert len(s) == len(test_raw.accel_m_s2.t_s)
+    seq = np.array([x.seq for x in s])
+    assert seq[0] == 0 and np.all(np.diff(seq) >= 1)
+    gaps = int((np.diff(seq) > 1).sum())
+    dt = np.diff(test_raw.accel_m_s2.t_s)
+    assert gaps == int((dt > 1.5 * np.median(dt)).sum())  # a dropped sample is a seq gap
+    assert sum(x.mag_ut is not None for x in s) == len(test_raw.mag_ut.t_s)
+    v = tracker_velocities(test_raw, latency_us=3000)
+    assert len(v) == len(test_raw.mocap.t_s)
+    assert v[0][0] == seconds_to_us(test_raw.mocap.t_s[0]) + 3000
+    t0 = int(seconds_to_us(test_raw.mocap.t_s[100]))
+    cut = tracker_velocities(test_raw, failures_us=[(t0, t0 + 1_000_000)])
+    assert len(v) - len(cut) == int(((test_raw.mocap.t_s >= test_raw.mocap.t_s[100])
+                                     & (test_raw.mocap.t_s < test_raw.mocap.t_s[100] + 1)).sum())
+
+
+def test_offline_equals_the_parts_composed_by_hand(test_raw) -> None:  # type: ignore[no-untyped-def]
+    samples = imu_samples(test_raw)[:6000]
+    vel = tracker_velocities(test_raw, latency_us=2000)
+    fw = Firmware(FirmwareSettings(detector="otsu"))
+    trace = run_offline(fw, samples, vel)
+    # the same chain by hand
+    ahrs, pre, nav = Ahrs(fw.settings.ahrs), Preprocessor(), NavigationFilter()
+    otsu = create("otsu")
+    last, vi = None, 0
+    pos, states = [], []
+    for s in samples:
+        dt = 2000 if last is None else s.t_us - last
+        last = s.t_us
+        q = ahrs.step(dt, s.temperature_c, s.gyro_rad_s, s.accel_m_s2, s.mag_ut)
+        lin = pre.step(q, ahrs.table.accel_m_s2)
+        still = otsu.step(s.t_us, lin) == STILLNESS
+        nav.predict(lin, dt, still)
+        v = None
+        while vi < len(vel) and vel[vi][0] <= s.t_us:
+            v = vel[vi][1]
+            vi += 1
+        nav.update(v, still)
+        if ahrs.block_pending:
+            ahrs.absorb_block()
+        if ahrs.monitor is not None and ahrs.monitor.fit_pending:
+            ahrs.monitor.fit_now()
+        pos.append(nav.position_world_m)
+        states.append(0 if still else 1)
+    np.testing.assert_array_equal(trace.position_world_m, np.array(pos))
+    np.testing.assert_array_equal(trace.detector_state, np.array(states, np.int8))
+    assert trace.jobs["samples"] == 6000 and trace.jobs["velocity_updates"] > 1000
+    assert trace.jobs["zero_updates"] == int((trace.detector_state == 0).sum())
+
+
+def test_window_hand_off_is_one_period_late(test_raw) -> None:  # type: ignore[no-untyped-def]
+    samples = imu_samples(test_raw)[:2000]
+    det = EnergyWindow(window_samples=20)
+    fw = Firmware(FirmwareSettings(detector="otsu"), detector=det)
+    trace = run_offline(fw, samples)
+    stride = fw.settings.stride
+    releases = [i for i in range(len(samples)) if i >= 19 and (i + 1 - 20) % stride == 0]
+    assert [seq for seq, _ in trace.verdicts] == [samples[i].seq for i in releases]
+    # the snapshot is the last 20 preprocessed samples, oldest first
+    for k in (0, 5):
+        i = releases[k]
+        np.testing.assert_allclose(det.seen[k], trace.linear_accel_world_m_s2[i - 19:i + 1],
+                                   rtol=0, atol=1e-6)  # float32 window
+    # verdict k applies from release k+1 to release k+2 (exclusive)
+    for k in range(len(releases) - 2):
+        a, b = releases[k + 1], releases[k + 2]
+        assert set(trace.detector_state[a:b].tolist()) == {trace.verdicts[k][1]}
+    assert set(trace.detector_state[: releases[1]].tolist()) == {STILLNESS}
+    assert 0 < (trace.detector_state == MOTION).mean() < 1  # the test detector says both
+
+
+def test_bad_input_is_refused(test_raw) -> None:  # type: ignore[no-untyped-def]
+    fw = Firmware(FirmwareSettings(detector="otsu"))
+    s = ImuSample(0, 1000, 25.0, (0.0, 0.0, 0.0), (0.0, -9.8, 0.0))
+    with pytest.raises(ConfigError, match="not after"):
+        run_offline(fw, [s, ImuSample(1, 1000, 25.0, (0.0, 0.0, 0.0), (0.0, -9.8, 0.0))])
+    with pytest.raises(ConfigError, match="needs an artefact folder"):
+        Firmware(FirmwareSettings(detector="int8"))
+    with pytest.raises(ConfigError, match="unknown detector"):
+        Firmware(FirmwareSettings(detector="nope"))
+    with pytest.raises(ConfigError, match="per-sample detector"):
+        Firmware(FirmwareSettings(detector="otsu")).detector_step()
+    no_mocap = type(test_raw)(test_raw.name, test_raw.accel_m_s2, test_raw.gyro_rad_s,
+                              test_raw.mag_ut, test_raw.temperature_c, None)
+    with pytest.raises(RecordingFormatError, match="optitrack"):
+        tracker_velocities(no_mocap)
