@@ -58,6 +58,8 @@ class SimProfile:
     program is a non-preemptible section that blocks every task (interrupt
     handlers still run: they are placed in RAM); False (dual bank) when the flash
     task only issues the operation (``flash_issue_cycles``) and waits.
+    ``core`` names the CPU core (``cortex-m4``/``cortex-m7``: the key of measured
+    detector figures in ``device_c_cycles.json``).
     ``flash_wait_states`` × ``wait_state_stall_fraction`` is the fraction of
     modelled task cycles added for instruction fetches that miss the prefetch
     buffer/cache. Raises :class:`ConfigError` on a bad value.
@@ -81,6 +83,7 @@ class SimProfile:
     flash_program_us: int
     flash_stalls_cpu: bool
     flash_issue_cycles: int = 100
+    core: str = ""
     flash_wait_states: int = 0
     wait_state_stall_fraction: float = 0.0
     measured: dict[str, int] = field(default_factory=dict)
@@ -103,6 +106,8 @@ class SimProfile:
                     or v < 0 or (v == 0 and f != "wait_state_stall_fraction"):
                 raise ConfigError(f"{where}: {f}={v!r}: expected a finite number "
                                   f"{'>= 0' if f == 'wait_state_stall_fraction' else '> 0'}")
+        if not isinstance(self.core, str):
+            raise ConfigError(f"{where}: core={self.core!r}: expected a string")
         if not isinstance(self.flash_stalls_cpu, bool):
             raise ConfigError(f"{where}: flash_stalls_cpu={self.flash_stalls_cpu!r}: "
                               "expected true or false")
@@ -142,6 +147,7 @@ _CORTEX_M = {
                              "runtime/mcu.py's isr_overhead_cycles"),
     "isr_exit_cycles": (14, "ARM: 10-cycle exception return + 4 estimate for the epilogue"),
     "flash_issue_cycles": (100, "estimate: unlock, set address/size, start, later check status"),
+    "core": ("cortex-m4", "the Cortex-M4F core"),
 }
 _F4_FLASH = {
     "flash_page_bytes": (16 * mcu.KIB, "STM32F40x/F401 reference manual: sectors 0-3 are 16 KiB"),
@@ -179,6 +185,7 @@ def _builtin(base: mcu.McuProfile, extra: dict[str, tuple[Any, str]]) -> SimProf
 
 
 _H7 = {
+    "core": ("cortex-m7", "the Cortex-M7 core"),
     "cycles_per_float_div": (14, "ARM Cortex-M7 TRM: VDIV.F32 14 cycles"),
     "cycles_per_float_sqrt": (14, "ARM Cortex-M7 TRM: VSQRT.F32 14 cycles"),
     "flash_page_bytes": (128 * mcu.KIB, "STM32H743 reference manual: 128 KiB sectors"),

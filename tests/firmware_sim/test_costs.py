@@ -1,0 +1,109 @@
+"""The cost model: op counts counted from the code; detector terms equal to the export report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pluto.firmware_sim import costs, profiles
+from pluto.runtime import mcu
+from pluto.runtime.kalman import correct_axis, predict_axis
+from pluto.runtime.rotation import rotate_xyz
+
+COUNT = {"add": 0, "mul": 0, "div": 0}
+
+
+class Counted(float):
+    """A float that counts the arithmetic done on it (subtraction counts as an add)."""
+
+    def _op(self, kind: str, value: float) -> Counted:
+        COUNT[kind] += 1
+        return Counted(value)
+
+    def __add__(self, o: float) -> Counted:
+        return self._op("add", float(self) + float(o))
+
+    __radd__ = __add__
+
+    def __sub__(self, o: float) -> Counted:
+        return self._op("add", float(self) - float(o))
+
+    def __rsub__(self, o: float) -> Counted:
+        return self._op("add", float(o) - float(self))
+
+    def __mul__(self, o: float) -> Counted:
+        return self._op("mul", float(self) * float(o))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o: float) -> Counted:
+        return self._op("div", float(self) / float(o))
+
+    def __rtruediv__(self, o: float) -> Counted:
+        return self._op("div", float(o) / float(self))
+
+
+def _count(fn, *args) -> costs.Ops:  # type: ignore[no-untyped-def]
+    for k in COUNT:
+        COUNT[k] = 0
+    fn(*(tuple(Counted(x) for x in a) if isinstance(a, tuple) else Counted(a) for a in args))
+    return costs.Ops(add=COUNT["add"], mul=COUNT["mul"], div=COUNT["div"])
+
+
+def test_documented_counts_are_the_counted_ones() -> None:
+    s = (1.0, 2.0, 0.3, 0.1, 0.2)
+    assert _count(predict_axis, s, 0.5, 0.002, 0.01) == costs.KALMAN_PREDICT_AXIS
+    assert _count(correct_axis, s, 0.4, 0.05) == costs.KALMAN_CORRECT_AXIS
+    assert _count(rotate_xyz, 0.9, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0) == costs.ROTATE_XYZ
+
+
+def test_filter_costs_follow_the_work_and_the_profile() -> None:
+    p = profiles.DEFAULT_PROFILE
+    fc = costs.filter_costs(p)
+    assert fc.job(True, True) == fc.base + fc.magnetometer + fc.correct > fc.job(False, False)
+    m7 = costs.filter_costs(profiles.get("cortex-m7-480"))
+    assert m7.base < fc.base  # 1 cycle per float op instead of 2
+    ws = profiles.from_mapping({"name": "ws", "base": p.name, "flash_wait_states": 10,
+                                "wait_state_stall_fraction": 0.1}, "t")
+    assert costs.filter_costs(ws).base == int(np.ceil(
+        sum(costs.component_cycles(ws, n) for n in ("stillness_gate", "calibration_apply",
+            "orientation", "preprocessing", "kalman_predict", "window_push")) * 2.0))
+    assert costs.calibration_cycles(p, 250, 0) < costs.calibration_cycles(p, 250, 1000)
+
+
+def test_detector_terms_equal_the_export_report(tmp_path: Path) -> None:
+    from pluto.export.report import cycle_estimate
+    from tests.runtime.test_int8 import tiny_payload
+
+    payload = tiny_payload(np.random.default_rng(0))
+    for name, p in profiles.PROFILES.items():
+        ours = costs.detector_parts(payload, p)
+        theirs = cycle_estimate(payload, mcu.PROFILES[name])
+        assert ours == {k: theirs[k] for k in ours}
+        assert sum(ours.values()) == theirs["total"] - theirs["context_switch"]
+    p = profiles.get("cortex-m7-480")  # no wait states in the comparison above? m7 has some
+    assert costs.detector_cycles(p, payload)[0] >= sum(costs.detector_parts(payload, p).values())
+
+
+def test_measured_detector_cycles_are_preferred(tmp_path: Path) -> None:
+    from tests.runtime.test_int8 import tiny_payload
+
+    payload = tiny_payload(np.random.default_rng(0))
+    p = profiles.DEFAULT_PROFILE
+    (tmp_path / costs.MEASURED_CYCLES_FILE).write_text(json.dumps(
+        {"format": costs.MEASURED_CYCLES_FORMAT, "cores": {"cortex-m4": {
+            "cycles_per_inference": 12345}}}))
+    cycles, source = costs.detector_cycles(p, payload, tmp_path)
+    assert cycles == int(np.ceil(12345 * p.wait_state_factor)) and "emulated" in source
+    board = profiles.from_mapping({"name": "b", "base": p.name, "measured": {"detector": 777}},
+                                  "t")
+    assert costs.detector_cycles(board, payload, tmp_path) == (777, "profile b measured")
+
+
+def test_flash_ops_stall_or_issue() -> None:
+    f4, h7 = profiles.DEFAULT_PROFILE, profiles.get("cortex-m7-480")
+    assert costs.flash_op_cycles(f4, True) == 250_000 * 168
+    assert costs.flash_op_cycles(f4, False) == 16 * 168
+    assert costs.flash_op_cycles(h7, True) == h7.flash_issue_cycles
