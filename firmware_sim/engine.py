@@ -30,21 +30,24 @@ Model (every rule below is what the cycle-exact tests compute by hand):
   is a miss (task, job, event cycle, deadline cycle, finish); a job still
   unfinished past its deadline when the run ends is a miss with no finish.
   Nothing is sliced or skipped silently.
+* **Timers**: :meth:`Engine.release_at` releases a job at a later cycle at no CPU
+  cost (a flash-ready event when the flash works in the background).
 * **Stop**: :meth:`Engine.run` stops at ``stop_at`` (a power cut), leaving the
   running job's state inspectable (``running``).
 """
 
 from __future__ import annotations
 
+import heapq
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from pluto.runtime.errors import ConfigError
 
 NEVER = 1 << 62
-EVENT, RELEASE, REMAINING, START, CHARGED, PAYLOAD = range(6)
+EVENT, RELEASE, REMAINING, START, CHARGED, PAYLOAD, BODY = range(7)
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,7 @@ class IrqSpec:
     cycles: int
     feeds: str | None = None
     ring_capacity: int = 0
+    notify: bool = False  # call Workload.on_irq after the handler
 
 
 @dataclass
@@ -85,18 +89,27 @@ class Miss:
     finish: int | None
 
 
-@dataclass
 class TaskLog:
-    """Per finished job (same order): event, release, start, finish, charged cycles;
-    ``body``: the body cycles of every started job (the cost model's charge)."""
+    """Per finished job, one row ``(event, release, start, finish, charged, body)`` in cycles:
+    ``charged`` = body + the context switches it paid. Columns as lists: ``event``,
+    ``release``, ``start``, ``finish``, ``charged``, ``body``; ``releases`` counts releases."""
 
-    event: list[int] = field(default_factory=list)
-    release: list[int] = field(default_factory=list)
-    start: list[int] = field(default_factory=list)
-    finish: list[int] = field(default_factory=list)
-    charged: list[int] = field(default_factory=list)
-    body: list[int] = field(default_factory=list)
-    releases: int = 0
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, int, int, int, int, int]] = []
+        self.releases = 0
+
+    def column(self, k: int) -> list[int]:
+        return [r[k] for r in self.rows]
+
+    event = property(lambda self: self.column(0))
+    release = property(lambda self: self.column(1))
+    start = property(lambda self: self.column(2))
+    finish = property(lambda self: self.column(3))
+    charged = property(lambda self: self.column(4))
+    body = property(lambda self: self.column(5))
+
+    def __len__(self) -> int:
+        return len(self.rows)
 
 
 class Workload(Protocol):
@@ -178,13 +191,25 @@ class Engine:
         self.irq_log: list[tuple[int, int, int, int]] = []
         self.ring_log: list[tuple[int, int]] = []
         self.isr_cycles = 0
+        self._timers: list[tuple[int, int, int, Any, int]] = []
+        self._timer_seq = 0
 
     # -- releases -------------------------------------------------------------------------
     def release(self, task: int, event: int, payload: Any = None) -> None:
         """Queue a job of ``task`` (index) released now, with its ``event`` cycle."""
-        self.queues[task].append([event, self.now, -1, -1, 0, payload])
+        self.queues[task].append([event, self.now, -1, -1, 0, payload, 0])
         self._mask |= 1 << task
         self.logs[task].releases += 1
+
+    def release_at(self, cycle: int, task: int, event: int, payload: Any = None) -> None:
+        """Queue a job of ``task`` to be released at ``cycle`` (a zero-cost timer/ready event)."""
+        self._timer_seq += 1
+        heapq.heappush(self._timers, (max(cycle, self.now), self._timer_seq, task, payload, event))
+
+    @property
+    def done(self) -> bool:
+        """No job queued, no interrupt or timer left."""
+        return self._mask == 0 and self._ai >= len(self._arrivals) and not self._timers
 
     @property
     def running(self) -> tuple[int, list[Any]] | None:
@@ -195,106 +220,147 @@ class Engine:
         return None
 
     # -- the loop -------------------------------------------------------------------------
-    def _interrupts(self, upto: int) -> None:
-        arrivals, n = self._arrivals, len(self._arrivals)
-        wl, irqs = self.workload, self.irqs
-        while self._ai < n and arrivals[self._ai][0] <= upto:
-            t, s, i = arrivals[self._ai]
-            self._ai += 1
-            irq = irqs[s]
-            start = self.now
-            self.now = start + irq.cycles
-            self.isr_cycles += irq.cycles
-            self.irq_counts[s] += 1
-            if self.now - t > self.irq_worst[s]:
-                self.irq_worst[s] = self.now - t
-            if self.trace:
-                self.irq_log.append((s, t, start, self.now))
-            if irq.feeds is not None:
-                if self.ring_depth < irq.ring_capacity:
-                    self.ring_depth += 1
-                    if self.ring_depth > self.ring_high_water:
-                        self.ring_high_water = self.ring_depth
-                    if self.trace:
-                        self.ring_log.append((self.now, self.ring_depth))
-                    self.release(self.task_index[irq.feeds], t, i)
-                else:
-                    self.ring_overflows += 1
-                    self.overflow_log.append((t, s))
-            wl.on_irq(self, s, i)
-            upto = self.now  # handlers that arrived meanwhile are pending: run them too
-
     def run(self, stop_at: int = NEVER) -> int:
-        """Run until no work and no interrupt is left, or until ``stop_at``; returns ``now``."""
-        arrivals, n = self._arrivals, len(self._arrivals)
-        queues, logs, tasks = self.queues, self.logs, self.tasks
-        fed = {self.task_index[i.feeds] for i in self.irqs if i.feeds is not None}
+        """Run until no work and no interrupt is left, or until ``stop_at``; returns ``now``.
+
+        Written for speed: the loop keeps its state in locals and writes it back to
+        the engine before every workload call (which may :meth:`release`).
+        """
+        arr_t = [a[0] for a in self._arrivals]
+        arr_s = [a[1] for a in self._arrivals]
+        arr_i = [a[2] for a in self._arrivals]
+        n = len(arr_t)
+        queues, logs, tasks, irqs = self.queues, self.logs, self.tasks, self.irqs
+        fed = [False] * len(tasks)
+        feeds = [-1 if i.feeds is None else self.task_index[i.feeds] for i in irqs]
+        for f in feeds:
+            if f >= 0:
+                fed[f] = True
+        isr = [i.cycles for i in irqs]
+        cap = [i.ring_capacity for i in irqs]
+        notify = [i.notify for i in irqs]
+        counts, worst = self.irq_counts, self.irq_worst
         nonpre = [not t.preemptible for t in tasks]
         deadlines = [t.deadline_cycles for t in tasks]
-        wl, cs = self.workload, self.cs
+        rows = [lg.rows for lg in logs]
+        wl, cs, trace = self.workload, self.cs, self.trace
+        on_start, on_finish, on_irq = wl.on_start, wl.on_finish, wl.on_irq
+        timers = self._timers
+        now, ai, cur, mask = self.now, self._ai, self._cur, self._mask
+        depth, hw, isr_total = self.ring_depth, self.ring_high_water, 0
+        rel = [0] * len(tasks)
+        idle = 0
         while True:
-            nxt = arrivals[self._ai][0] if self._ai < n else NEVER
-            now = self.now
-            if self._mask == 0:
-                if nxt >= NEVER or nxt > stop_at:
-                    if stop_at < NEVER:
-                        self.idle_cycles += max(stop_at - now, 0)
-                        self.now = max(stop_at, now)
+            nxt = arr_t[ai] if ai < n else NEVER
+            if timers and timers[0][0] < nxt:
+                nxt = timers[0][0]
+            if mask == 0:
+                if nxt >= NEVER:
+                    break  # nothing left to do
+                if nxt > stop_at:
+                    if stop_at > now:
+                        idle += stop_at - now
+                        now = stop_at
                     break
                 if nxt > now:
-                    self.idle_cycles += nxt - now
-                    self.now = nxt
-                self._cur = -1
-                self._interrupts(self.now)
-                continue
-            mask = self._mask
-            ti = (mask & -mask).bit_length() - 1
-            cur = self._cur
-            if cur >= 0 and cur != ti and nonpre[cur] and queues[cur] \
-                    and queues[cur][0][START] >= 0:
-                ti = cur  # a started non-preemptible job keeps the CPU
-            job = queues[ti][0]
-            if job[START] < 0:
-                job[START] = now
-                if ti in fed:
-                    self.ring_depth -= 1
-                    if self.trace:
-                        self.ring_log.append((now, self.ring_depth))
-                body = wl.on_start(self, ti, job)
-                logs[ti].body.append(body)
-                job[REMAINING] = body + (cs if ti != cur else 0)
-                job[CHARGED] = job[REMAINING]
-            elif ti != cur:
-                job[REMAINING] += cs
-                job[CHARGED] += cs
-            self._cur = ti
-            end = now + job[REMAINING]
-            if end <= nxt and end <= stop_at:
-                self.now = end
-                job[REMAINING] = 0
-                q = queues[ti]
-                q.popleft()
-                if not q:
-                    self._mask &= ~(1 << ti)
-                log = logs[ti]
-                log.event.append(job[EVENT])
-                log.release.append(job[RELEASE])
-                log.start.append(job[START])
-                log.finish.append(end)
-                log.charged.append(job[CHARGED])
-                if end - job[EVENT] > deadlines[ti]:
-                    self.misses.append(Miss(tasks[ti].name, len(log.finish) - 1, job[EVENT],
-                                            job[EVENT] + deadlines[ti], end))
-                wl.on_finish(self, ti, job)
-            elif nxt <= stop_at:
-                job[REMAINING] -= nxt - now
-                self.now = nxt
-                self._interrupts(nxt)
+                    idle += nxt - now
+                    now = nxt
+                cur = -1
             else:
-                job[REMAINING] -= stop_at - now
-                self.now = stop_at
-                break
-        return self.now
+                ti = (mask & -mask).bit_length() - 1
+                if cur >= 0 and cur != ti and nonpre[cur]:
+                    q = queues[cur]
+                    if q and q[0][3] >= 0:
+                        ti = cur  # a started non-preemptible job keeps the CPU
+                q = queues[ti]
+                job = q[0]
+                if job[3] < 0:  # start
+                    job[3] = now
+                    if fed[ti]:
+                        depth -= 1
+                        if trace:
+                            self.ring_log.append((now, depth))
+                    self.now, self._cur, self._mask = now, ti, mask
+                    body = on_start(self, ti, job)
+                    mask = self._mask
+                    job[6] = body
+                    rem = body + cs if ti != cur else body
+                    job[4] = rem
+                elif ti != cur:
+                    rem = job[2] + cs
+                    job[4] += cs
+                else:
+                    rem = job[2]
+                cur = ti
+                end = now + rem
+                if end <= nxt and end <= stop_at:  # finishes first (ties: before interrupts)
+                    now = end
+                    q.popleft()
+                    if not q:
+                        mask &= ~(1 << ti)
+                    log = rows[ti]
+                    ev = job[0]
+                    log.append((ev, job[1], job[3], end, job[4], job[6]))
+                    if end - ev > deadlines[ti]:
+                        self.misses.append(Miss(tasks[ti].name, len(log) - 1, ev,
+                                                ev + deadlines[ti], end))
+                    self.now, self._cur, self._mask = now, cur, mask
+                    on_finish(self, ti, job)
+                    mask = self._mask
+                    continue
+                if nxt > stop_at:
+                    job[2] = rem - (stop_at - now)
+                    now = stop_at
+                    break
+                job[2] = rem - (nxt - now)
+                now = nxt
+            # handlers (and timers) due at ``now``; handlers tail-chain
+            while True:
+                if timers:
+                    while timers and timers[0][0] <= now:
+                        _, _, task, payload, event = heapq.heappop(timers)
+                        self.now, self._mask = now, mask
+                        self.release(task, event, payload)
+                        mask = self._mask
+                if ai >= n or arr_t[ai] > now:
+                    break
+                t = arr_t[ai]
+                src = arr_s[ai]
+                start = now
+                c = isr[src]
+                now += c
+                isr_total += c
+                counts[src] += 1
+                if now - t > worst[src]:
+                    worst[src] = now - t
+                if trace:
+                    self.irq_log.append((src, t, start, now))
+                f = feeds[src]
+                if f >= 0:
+                    if depth < cap[src]:
+                        depth += 1
+                        if depth > hw:
+                            hw = depth
+                        if trace:
+                            self.ring_log.append((now, depth))
+                        queues[f].append([t, now, -1, -1, 0, arr_i[ai], 0])
+                        mask |= 1 << f
+                        rel[f] += 1
+                    else:
+                        self.ring_overflows += 1
+                        self.overflow_log.append((t, src))
+                if notify[src]:
+                    self.now, self._mask = now, mask
+                    on_irq(self, src, arr_i[ai])
+                    mask = self._mask
+                ai += 1
+        self.now, self._ai, self._cur, self._mask = now, ai, cur, mask
+        self.ring_depth, self.ring_high_water = depth, hw
+        self.isr_cycles += isr_total
+        for k, r in enumerate(rel):
+            logs[k].releases += r
+        self.idle_cycles += idle
+        return now
 
     def close(self) -> None:
         """Record misses of jobs still queued past their deadline at ``now`` (end of run)."""

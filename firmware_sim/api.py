@@ -1,0 +1,52 @@
+"""The Python API: ``simulate`` a recording (or samples) on a profile, get figures back.
+
+    from pluto import firmware_sim
+    result = firmware_sim.simulate("data/raw/test/subject_03", artifacts="artifacts/pluto",
+                                   profile="cortex-m4f-84")
+    t = firmware_sim.timing(result)          # the timing.json content
+    assert t["tasks"]["filter"]["misses"] == 0
+
+``profile`` is a built-in name, a ``.toml`` path or a :class:`SimProfile`;
+``detector`` a registry name (default ``int8``: the payload in ``artifacts``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from pluto.firmware_sim import inputs, profiles
+from pluto.firmware_sim import simulate as sim
+from pluto.firmware_sim.profiles import SimProfile
+from pluto.runtime.firmware import DEFAULT_FIRMWARE_SETTINGS, FirmwareSettings, ImuSample
+
+Vec3 = tuple[float, float, float]
+
+
+def simulate(recording: Path | str | Sequence[ImuSample],
+             velocities: Sequence[tuple[int, Vec3 | None]] = (), *,
+             profile: str | Path | SimProfile = profiles.DEFAULT_PROFILE,
+             artifacts: Path | str | None = None, detector: str | None = None,
+             firmware_settings: FirmwareSettings = DEFAULT_FIRMWARE_SETTINGS,
+             settings: sim.SimSettings = sim.DEFAULT_SIM_SETTINGS,
+             stf_seed: int | None = None, seconds: float | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             clock: Callable[[], float] | None = None) -> sim.SimResult:
+    """Simulate a recording folder (raw subject or dataset root) or ready samples.
+
+    With a folder, ``stf_seed`` adds seeded tracking failures and ``seconds`` keeps
+    only the first seconds. Raises the toolchain's one-line errors
+    (:class:`~pluto.runtime.errors.PlutoError`) for bad input.
+    """
+    prof = profile if isinstance(profile, SimProfile) else profiles.resolve(profile)
+    if isinstance(recording, str | Path):
+        rec = inputs.load_recording(Path(recording), stf_seed=stf_seed, seconds=seconds)
+        samples, velocities = rec.samples, rec.velocities
+    else:
+        samples = list(recording)
+    fws = firmware_settings if detector is None else replace(firmware_settings,
+                                                             detector=detector)
+    return sim.simulate(samples, velocities, profile=prof, firmware_settings=fws,
+                        artifacts=None if artifacts is None else Path(artifacts),
+                        settings=settings, progress=progress, clock=clock)

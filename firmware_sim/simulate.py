@@ -1,0 +1,369 @@
+"""``simulate``: the whole firmware scheduled on one MCU profile, power cuts and reboots included.
+
+Task set (priorities: larger runs first):
+
+=============  ==============================  ====================================
+task           released by                     deadline (from the sample's event)
+=============  ==============================  ====================================
+filter         the IMU interrupt, per sample   one nominal sample period
+calibration    a filter job with work pending  one sample period (its result is
+                                               used from the next sample on)
+detector       a filter job completing a       ``stride`` periods (the verdict is
+               window (10 Hz)                  applied from the next release on)
+flash          the calibration task's write    none (reported, never a miss)
+=============  ==============================  ====================================
+
+``policy="dm"`` (default) orders by deadline, ties by release order (filter
+before the calibration it releases) — for the filter and the detector, whose
+deadlines are their periods, this is rate-monotonic; ``"rm"`` orders by period
+(the calibration's period is the still-block length, so it goes below the
+detector and misses whenever a detector job is running when it is released).
+``priorities`` overrides any task's priority.
+
+Interrupts: ``imu`` at every sample's own event cycle (``t_us`` × clock),
+``rx`` at every tracker velocity's arrival. Power cuts (``power_cut``): a cycle,
+``"random"`` (``random_cuts`` seeded cycles over the run) or ``"every-write"`` (no
+cut in the run; afterwards every write position of the run's first table update
+is cut, exhaustively, and each reboot checked). At a cut the flash operation in
+progress is cut (:meth:`Flash.cut`), the CPU is down for ``boot_us`` (samples and
+velocities arriving meanwhile are lost), then a new :class:`Firmware` boots with
+the newest valid table from flash and the run continues.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pluto.firmware_sim import costs
+from pluto.firmware_sim.engine import NEVER, Engine, IrqSpec, Miss, TaskLog, TaskSpec
+from pluto.firmware_sim.flash import Flash, TableStore
+from pluto.firmware_sim.profiles import DEFAULT_PROFILE, SimProfile
+from pluto.firmware_sim.workload import FirmwareWorkload, new_flash
+from pluto.runtime.ahrs import Ahrs
+from pluto.runtime.calibration import BiasTable
+from pluto.runtime.errors import ConfigError
+from pluto.runtime.firmware import (
+    DEFAULT_FIRMWARE_SETTINGS,
+    Firmware,
+    FirmwareSettings,
+    FirmwareTrace,
+    ImuSample,
+    TraceRecorder,
+)
+
+Vec3 = tuple[float, float, float]
+TASKS = ("filter", "calibration", "detector", "flash")
+POLICIES = ("dm", "rm")
+NO_DEADLINE = 1 << 60
+PROGRESS_EVERY_US = 5_000_000  # the run is advanced in slices of simulated time
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How to simulate (module docstring). Raises :class:`ConfigError` on a bad value."""
+
+    ring_capacity: int = 64
+    policy: str = "dm"
+    priorities: tuple[tuple[str, int], ...] = ()
+    power_cut: int | str | None = None
+    power_cut_seed: int = 0
+    random_cuts: int = 3
+    boot_us: int = 20_000
+    trace: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.ring_capacity, int) or self.ring_capacity < 1:
+            raise ConfigError(f"ring_capacity={self.ring_capacity!r}: expected an int >= 1")
+        if self.policy not in POLICIES:
+            raise ConfigError(f"policy={self.policy!r}: expected one of {', '.join(POLICIES)}")
+        for name, prio in self.priorities:
+            if name not in TASKS or not isinstance(prio, int):
+                raise ConfigError(f"priority {name}={prio!r}: expected a task of "
+                                  f"{', '.join(TASKS)} and an integer")
+        pc = self.power_cut
+        if not (pc is None or pc in ("random", "every-write")
+                or (isinstance(pc, int) and not isinstance(pc, bool) and pc >= 0)):
+            raise ConfigError(f"power_cut={pc!r}: expected a cycle >= 0, 'random' or "
+                              "'every-write'")
+        if self.boot_us < 0 or self.random_cuts < 0:
+            raise ConfigError("boot_us and random_cuts: expected >= 0")
+
+
+DEFAULT_SIM_SETTINGS = SimSettings()
+
+
+@dataclass
+class Reboot:
+    """One power cut: where, what flash operation it cut, what the reboot loaded."""
+
+    cycle: int
+    cut: str | None
+    loaded_seq: int | None
+    loaded: str  # "none" | "last completed write" | "write in flight" | "older" | "initial"
+
+
+@dataclass
+class SimResult:
+    """Everything a run produced; :mod:`pluto.firmware_sim.report` turns it into figures."""
+
+    profile: SimProfile
+    settings: SimSettings
+    firmware_settings: FirmwareSettings
+    tasks: list[TaskSpec]
+    logs: dict[str, TaskLog]
+    misses: list[Miss]
+    irq_names: list[str]
+    irq_times: list[list[int]]
+    irq_cycles: list[int]
+    irq_counts: list[int]
+    irq_worst: list[int]
+    ring_high_water: int
+    ring_overflows: int
+    overflow_log: list[tuple[int, int]]
+    idle_cycles: int
+    down_cycles: int
+    start_cycle: int
+    end_cycle: int
+    outputs: FirmwareTrace
+    erase_counts: list[int]
+    completed_writes: int
+    reboots: list[Reboot]
+    exhaustive: dict[str, int] = field(default_factory=dict)
+    detector_source: str = ""
+    image_bytes: int = 0
+    slot_bytes: int = 0
+    payload_bytes: int = 0
+    window_samples: int = 0
+    activation_bytes: int | None = None
+    irq_log: list[tuple[int, int, int, int]] = field(default_factory=list)
+    ring_log: list[tuple[int, int]] = field(default_factory=list)
+    lost_to_reboot: int = 0
+    logic_seconds: float = 0.0
+
+
+def task_set(profile: SimProfile, fws: FirmwareSettings, settings: SimSettings) -> list[TaskSpec]:
+    """The four tasks with deadlines and priorities (module docstring)."""
+    period = profile.us_to_cycles(1_000_000 // fws.rate_hz)
+    deadline = {"filter": period, "calibration": period, "detector": fws.stride * period,
+                "flash": NO_DEADLINE}
+    block = fws.ahrs.stillness.block_samples
+    order = TASKS if settings.policy == "dm" else ("filter", "detector", "calibration", "flash")
+    if settings.policy == "rm" and block < fws.stride:
+        order = TASKS
+    prio = {name: len(order) - k for k, name in enumerate(order)}
+    prio.update(dict(settings.priorities))
+    return [TaskSpec(n, prio[n], deadline[n], preemptible=not (
+        n == "flash" and profile.flash_stalls_cpu)) for n in TASKS]
+
+
+def _table_from(image: bytes | None, fws: FirmwareSettings) -> Ahrs | None:
+    if image is None:
+        return None
+    table = BiasTable.from_bytes(image, fws.ahrs.calibration)
+    return Ahrs(fws.ahrs, gyro_table=table.gyro, accel_table=table.accel)
+
+
+def simulate(samples: Sequence[ImuSample], velocities: Sequence[tuple[int, Vec3 | None]] = (),
+             *, profile: SimProfile = DEFAULT_PROFILE,
+             firmware: Firmware | None = None,
+             firmware_settings: FirmwareSettings = DEFAULT_FIRMWARE_SETTINGS,
+             artifacts: Path | None = None, settings: SimSettings = DEFAULT_SIM_SETTINGS,
+             progress: Callable[[int, int], None] | None = None,
+             clock: Callable[[], float] | None = None) -> SimResult:
+    """Simulate ``samples`` (+ tracker ``velocities``: ``(arrival_us, v)``) on ``profile``.
+
+    ``firmware``: a ready :class:`Firmware` (else one is built from
+    ``firmware_settings`` and ``artifacts``); its detector is reused after a reboot.
+    ``progress(done_samples, total)`` is called after every 5 s of simulated time;
+    ``clock`` (e.g. ``time.perf_counter``) times the firmware bodies for the
+    logic/scheduler split. Raises :class:`ConfigError` for time going backwards.
+    """
+    fw = firmware if firmware is not None else Firmware(firmware_settings, artifacts=artifacts)
+    fws = fw.settings
+    to_cycles = profile.us_to_cycles
+    tasks = task_set(profile, fws, settings)
+    imu_times = [to_cycles(s.t_us) for s in samples]
+    rx_times = [to_cycles(a) for a, _ in velocities]
+    m = profile.measured
+    irqs = [IrqSpec("imu", imu_times, m.get("imu_isr", costs.isr_cycles(
+                profile, costs.IMU_ISR_BODY_CYCLES)), feeds="filter",
+                ring_capacity=settings.ring_capacity),
+            IrqSpec("rx", rx_times, m.get("rx_isr", costs.isr_cycles(
+                profile, costs.RX_ISR_BODY_CYCLES)), notify=True)]
+    payload = getattr(getattr(fw.detector, "bundle", None), "payload", None)
+    det_cycles, det_source = costs.detector_cycles(profile, payload, artifacts)
+    image_bytes = len(fw.ahrs.table.to_bytes())
+    store = new_flash(profile, image_bytes)
+    recorder = TraceRecorder(len(samples))
+    start = min([*imu_times[:1], *rx_times[:1]], default=0)
+    cuts = _cuts(settings, start, max([*imu_times[-1:], *rx_times[-1:]], default=0))
+    rng = random.Random(settings.power_cut_seed)
+    logs = {t.name: TaskLog() for t in tasks}
+    misses: list[Miss] = []
+    reboots: list[Reboot] = []
+    verdicts: list[tuple[int, int]] = []
+    writes: list[tuple[int, bytes]] = []
+    agg: dict[str, Any] = {"idle": 0, "hw": 0, "ovf": 0, "counts": [0, 0], "worst": [0, 0],
+                           "ovlog": [], "irqlog": [], "ringlog": [], "writes": 0, "lost": 0}
+    last_done: bytes | None = None
+    boot_cycles = to_cycles(settings.boot_us)
+    chunk = to_cycles(PROGRESS_EVERY_US)
+    down = 0
+    timing = _Timed(fw, clock) if clock is not None else None
+    for cut in [*cuts, None]:
+        eng = Engine(tasks, irqs, None, profile.context_switch_cycles, settings.trace, start)
+        wl = FirmwareWorkload(fw if timing is None else timing.wrap(fw), profile, samples,
+                              velocities, recorder, store, det_cycles,
+                              0, 1, eng.task_index)
+        wl.last_completed_image = last_done
+        eng.workload = wl
+        target = NEVER if cut is None else cut
+        while eng.now < target and not eng.done:
+            eng.run(min(target, eng.now + chunk))
+            if progress is not None:
+                progress(recorder.n, len(samples))
+        if cut is None:
+            eng.close()
+        _merge(eng, logs, agg)
+        misses += eng.misses
+        verdicts += wl.verdicts
+        writes += wl.table_writes
+        last_done = wl.last_completed_image
+        if cut is None:
+            break
+        kind = wl.power_cut(eng, cut, rng)
+        loaded = store.load()
+        image = loaded[1] if loaded else None
+        what = "none" if image is None else "last completed write" if image == last_done \
+            else "write in flight" if image == wl.in_flight_image else "older"
+        if image == wl.in_flight_image and image is not None:
+            last_done = image
+        reboots.append(Reboot(cut, kind, loaded[0] if loaded else None, what))
+        fw = Firmware(fws, fw.detector, ahrs=_table_from(image, fws))
+        if timing is not None:
+            timing.fw = fw
+        start = cut + boot_cycles
+        down += boot_cycles
+        agg["lost"] += sum(cut <= t < start for t in imu_times)
+    trace = recorder.finish(fw)
+    trace.verdicts, trace.table_writes = verdicts, writes
+    exhaustive = _exhaustive(profile, writes, image_bytes) \
+        if settings.power_cut == "every-write" else {}
+    end_cycle = max([start, *(f[-1] for f in (lg.finish for lg in logs.values()) if f)])
+    bundle = getattr(fw.detector, "bundle", None)
+    return SimResult(
+        profile, settings, fws, sorted(tasks, key=lambda t: -t.priority), logs, misses,
+        [i.name for i in irqs], [list(i.times) for i in irqs], [i.cycles for i in irqs],
+        agg["counts"], agg["worst"], agg["hw"], agg["ovf"], agg["ovlog"], agg["idle"], down,
+        min(start, imu_times[0]) if imu_times else start, end_cycle, trace,
+        list(store.flash.erase_counts), agg["writes"], reboots,
+        exhaustive, det_source, image_bytes, store.slot_pages * profile.flash_page_bytes,
+        _payload_bytes(bundle), fw.window_samples, _activation_bytes(bundle),
+        agg["irqlog"], agg["ringlog"], agg["lost"],
+        timing.seconds if timing is not None else 0.0)
+
+
+def _cuts(settings: SimSettings, first: int, last: int) -> list[int]:
+    pc = settings.power_cut
+    if isinstance(pc, int):
+        return [pc]
+    if pc == "random":
+        rng = random.Random(settings.power_cut_seed)
+        return sorted(rng.randrange(first, max(last, first + 1)) for _ in
+                      range(settings.random_cuts))
+    return []
+
+
+def _merge(eng: Engine, logs: dict[str, TaskLog], agg: dict[str, Any]) -> None:
+    for k, t in enumerate(eng.tasks):
+        a, b = logs[t.name], eng.logs[k]
+        a.rows.extend(b.rows)
+        a.releases += b.releases
+    agg["idle"] += eng.idle_cycles
+    agg["hw"] = max(agg["hw"], eng.ring_high_water)
+    agg["ovf"] += eng.ring_overflows
+    agg["ovlog"] += eng.overflow_log
+    agg["irqlog"] += eng.irq_log
+    agg["ringlog"] += eng.ring_log
+    for s in range(len(eng.irqs)):
+        agg["counts"][s] += eng.irq_counts[s]
+        agg["worst"][s] = max(agg["worst"][s], eng.irq_worst[s])
+    wl = eng.workload
+    agg["writes"] += getattr(wl, "completed_writes", 0)
+
+
+def _exhaustive(profile: SimProfile, writes: list[tuple[int, bytes]], image_bytes: int
+                ) -> dict[str, int]:
+    """Cut every operation of one table update (the run's first; old = the empty table)."""
+    old = BiasTable().to_bytes() if len(writes) < 2 else writes[0][1]
+    new = writes[0][1] if len(writes) < 2 else writes[1][1]
+    if not writes:
+        new = bytes(b ^ 1 for b in old[:16]) + old[16:]
+    store = new_flash(profile, image_bytes)
+    store.write(old)
+    ops = store.plan(new)
+    out = {"positions": len(ops), "old": 0, "new": 0, "corrupt": 0}
+    working = Flash(len(store.flash.erase_counts), store.flash.page_bytes,
+                    store.flash.program_bytes)
+    working.memory[:] = store.flash.memory
+    for k, op in enumerate(ops):
+        trial = Flash(len(working.erase_counts), working.page_bytes, working.program_bytes)
+        trial.memory[:] = working.memory
+        trial.cut(op, random.Random(k))
+        got = TableStore(trial, image_bytes).load()
+        key = "old" if got and got[1] == old else "new" if got and got[1] == new else "corrupt"
+        out[key] += 1
+        working.apply(op)
+    got = TableStore(working, image_bytes).load()  # and once the update has completed
+    out["complete_is_new"] = int(got is not None and got[1] == new)
+    return out
+
+
+def _payload_bytes(bundle: Any) -> int:
+    try:
+        return int(bundle.path("payload").stat().st_size)
+    except (AttributeError, OSError, KeyError):
+        return 0
+
+
+def _activation_bytes(bundle: Any) -> int | None:
+    """The export report's activation RAM total, if the bundle lists its report."""
+    import json
+
+    try:
+        report = json.loads(bundle.path("report_json").read_text(encoding="utf-8"))
+        return int(report["totals"]["activation_ram_bytes"]["total"])
+    except (AttributeError, OSError, KeyError, ValueError, TypeError):
+        pass
+    try:
+        report = json.loads((bundle.folder / "model_report.json").read_text(encoding="utf-8"))
+        return int(report["totals"]["activation_ram_bytes"]["total"])
+    except (AttributeError, OSError, KeyError, ValueError, TypeError):
+        return None
+
+
+class _Timed:
+    """Times the firmware bodies with an injected clock (the logic/scheduler split)."""
+
+    def __init__(self, fw: Firmware, clock: Callable[[], float]) -> None:
+        self.fw, self.clock, self.seconds = fw, clock, 0.0
+
+    def wrap(self, fw: Firmware) -> Firmware:
+        self.fw = fw
+        timed = self
+        for name in ("filter_step", "detector_step", "calibration_step", "push_velocity"):
+            body = getattr(type(fw), name)
+
+            def call(*args: Any, _body: Any = body) -> Any:
+                t0 = timed.clock()
+                try:
+                    return _body(timed.fw, *args)
+                finally:
+                    timed.seconds += timed.clock() - t0
+
+            setattr(fw, name, call)
+        return fw

@@ -1,0 +1,222 @@
+"""The firmware's task bodies on the engine: when each body of :class:`Firmware` runs.
+
+Interrupts: ``imu`` (one per sample at its own event cycle; pushes into the ring
+and releases a filter job) and ``rx`` (a tracker velocity frame: the handler
+calls :meth:`Firmware.push_velocity`). Tasks and when their bodies run:
+
+* **filter** — :meth:`Firmware.filter_step` at the job's *start* (it pops its
+  sample from the ring then); its cost is priced from the work the body just
+  did (a field sample, a velocity or zero-velocity correction). At its finish
+  it releases the detector job (when the step said so) and the calibration job
+  (when one is pending and none is queued), both with the sample's event cycle.
+* **detector** — cost from the payload; :meth:`Firmware.detector_step` at the
+  job's *finish*, so the verdict exists only once the job is done and a late
+  job really hands a late verdict to the filter (the firmware applies it from
+  the next release on).
+* **calibration** — cost from the pending work (a still block, a field fit);
+  :meth:`Firmware.calibration_step` at the *finish*; a changed table queues a
+  flash write: one flash job per erase/program of :meth:`TableStore.plan`. A
+  table that changes while a write is in flight waits, and only the newest
+  waiting image is written next (coalescing).
+* **flash** — one job per operation, applied to the :class:`Flash` at its
+  finish. When the flash stalls the CPU the job holds it for the operation's
+  datasheet time and is non-preemptible; otherwise the job only issues the
+  operation and the next one is released when the flash is ready (a timer).
+
+Measured per-task figures of the profile replace the modelled costs.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Sequence
+from typing import Any
+
+from pluto.firmware_sim import costs
+from pluto.firmware_sim.engine import Engine
+from pluto.firmware_sim.flash import Flash, FlashOp, TableStore
+from pluto.firmware_sim.profiles import SimProfile
+from pluto.runtime.detector import WindowDetector
+from pluto.runtime.firmware import Firmware, ImuSample, TraceRecorder
+
+Vec3 = tuple[float, float, float]
+
+
+class FirmwareWorkload:
+    """Binds one :class:`Firmware` to an :class:`Engine` (module docstring).
+
+    ``samples`` are indexed by the imu interrupt's arrival index; ``velocities``
+    by the rx interrupt's. ``recorder`` collects the per-sample outputs.
+    """
+
+    def __init__(self, fw: Firmware, profile: SimProfile, samples: Sequence[ImuSample],
+                 velocities: Sequence[tuple[int, Vec3 | None]], recorder: TraceRecorder,
+                 store: TableStore, detector_cycles: int, imu_source: int, rx_source: int,
+                 task_index: dict[str, int]) -> None:
+        self.fw, self.profile, self.samples, self.velocities = fw, profile, samples, velocities
+        self.recorder, self.store, self.flash = recorder, store, store.flash
+        self.imu, self.rx = imu_source, rx_source
+        self.t_filter, self.t_detector = task_index["filter"], task_index["detector"]
+        self.t_cal, self.t_flash = task_index["calibration"], task_index["flash"]
+        det_name = None if isinstance(fw.detector, WindowDetector) else fw.settings.detector
+        otsu_bins = int(getattr(getattr(fw.detector, "settings", None), "bins", 0) or 0)
+        self.filter_costs = costs.filter_costs(profile, det_name, otsu_bins)
+        m = profile.measured
+        self.filter_measured = m.get("filter")
+        self.cal_measured = m.get("calibration")
+        self.flash_measured = m.get("flash")
+        self.detector_cycles = detector_cycles
+        self.block_samples = fw.settings.ahrs.stillness.block_samples
+        mon = fw.ahrs.monitor
+        self.fit_samples = mon.settings.buffer_samples if mon is not None else 0
+        self.erase_cycles = costs.flash_op_cycles(profile, True)
+        self.program_cycles = costs.flash_op_cycles(profile, False)
+        self.stalls = profile.flash_stalls_cpu
+        self._jobs = fw.jobs
+        self._release_detector = self._release_cal = False
+        self.cal_queued = False
+        self.writing: list[FlashOp] = []  # ops of the write in flight, not yet applied
+        self.waiting_image: bytes | None = None
+        self.in_flight_image: bytes | None = None
+        self.last_completed_image: bytes | None = None
+        self.completed_writes = 0
+        self.inflight: tuple[FlashOp, int] | None = None  # background op and its ready cycle
+        self.verdicts: list[tuple[int, int]] = []
+        self.table_writes: list[tuple[int, bytes]] = []
+        self._event_seq: dict[int, int] = {}
+
+    # -- interrupts --------------------------------------------------------------------------
+    def on_irq(self, engine: Engine, source: int, index: int) -> None:
+        if source == self.rx:
+            arrival_us, v = self.velocities[index]
+            self.fw.push_velocity(arrival_us, v)
+
+    # -- job starts: run (or price) the body -------------------------------------------------
+    def on_start(self, engine: Engine, task: int, job: list[Any]) -> int:
+        if task == self.t_filter:
+            return self._filter(job)
+        if task == self.t_detector:
+            return self.detector_cycles
+        if task == self.t_cal:
+            if self.cal_measured is not None:
+                return self.cal_measured
+            fw = self.fw
+            mon = fw.ahrs.monitor
+            block = self.block_samples if fw.ahrs.block_pending else 0
+            fit = self.fit_samples if mon is not None and mon.fit_pending else 0
+            return costs.calibration_cycles(self.profile, block, fit)
+        return self.flash_start(job[5])
+
+    def _filter(self, job: list[Any]) -> int:
+        s = self.samples[job[5]]
+        jobs = self._jobs
+        before = jobs["velocity_updates"] + jobs["zero_updates"]
+        released = self.fw.filter_step(s)
+        self.recorder.sample(self.fw, s)
+        self._release_detector = released
+        if released:
+            self._event_seq[job[0]] = s.seq
+        self._release_cal = self.fw.calibration_pending and not self.cal_queued
+        if self.filter_measured is not None:
+            return self.filter_measured
+        corrected = jobs["velocity_updates"] + jobs["zero_updates"] != before
+        return self.filter_costs.job(s.mag_ut is not None, corrected)
+
+    # -- job finishes: publish ---------------------------------------------------------------
+    def on_finish(self, engine: Engine, task: int, job: list[Any]) -> None:
+        if task == self.t_filter:
+            if self._release_detector:
+                engine.release(self.t_detector, job[0], self._event_seq.pop(job[0]))
+            if self._release_cal:
+                self.cal_queued = True
+                engine.release(self.t_cal, job[0], self.samples[job[5]].seq)
+        elif task == self.t_detector:
+            self.verdicts.append((job[5], self.fw.detector_step()))
+        elif task == self.t_cal:
+            self.cal_queued = False
+            image = self.fw.calibration_step()
+            if image is not None:
+                self.table_writes.append((job[5], image))
+                self.waiting_image = image
+                if not self.writing:
+                    self._start_write(engine)
+        else:
+            self._flash_done(engine, job)
+
+    def _start_write(self, engine: Engine, at: int | None = None) -> None:
+        image, self.waiting_image = self.waiting_image, None
+        if image is None:
+            return
+        self.in_flight_image = image
+        self.writing = self.store.plan(image)
+        self._issue(engine, engine.now if at is None else at)
+
+    def _issue(self, engine: Engine, at: int) -> None:
+        op = self.writing[0] if self.writing else DONE
+        if at <= engine.now:
+            engine.release(self.t_flash, engine.now, op)
+        else:
+            engine.release_at(at, self.t_flash, at, op)
+
+    def flash_start(self, op: FlashOp) -> int:
+        """Cycles of a flash job; in background mode it first completes the op in flight."""
+        if self.inflight is not None:
+            self.flash.apply(self.inflight[0])
+            self.inflight = None
+        if self.flash_measured is not None:
+            return self.flash_measured
+        if op is DONE:
+            return DONE_CYCLES
+        return self.erase_cycles if op.kind == "erase" else self.program_cycles
+
+    def _flash_done(self, engine: Engine, job: list[Any]) -> None:
+        op: FlashOp = job[5]
+        ready = engine.now
+        if op is not DONE:
+            if self.stalls:
+                self.flash.apply(op)
+            else:  # the flash works on after the issue; done when ready
+                us = self.profile.flash_page_erase_us if op.kind == "erase" \
+                    else self.profile.flash_program_us
+                ready = engine.now + self.profile.us_to_cycles(us)
+                self.inflight = (op, ready)
+            self.writing.pop(0)
+            if self.writing or not self.stalls:
+                self._issue(engine, ready)
+                return
+        self.last_completed_image = self.in_flight_image
+        self.in_flight_image = None
+        self.completed_writes += 1
+        if self.waiting_image is not None:
+            self._start_write(engine, ready)
+
+    def power_cut(self, engine: Engine, at: int, rng: random.Random) -> str | None:
+        """Power fails at cycle ``at``: cut the flash operation in progress, if any.
+        Returns the kind of operation cut (``erase``/``program``) or None."""
+        if self.inflight is not None:
+            op, ready = self.inflight
+            self.inflight = None
+            if at < ready:
+                self.flash.cut(op, rng)
+                return op.kind
+            self.flash.apply(op)
+        running = engine.running
+        if running is not None and running[0] == self.t_flash and self.stalls:
+            op = running[1][5]
+            if op is not DONE:
+                self.flash.cut(op, rng)
+                return str(op.kind)
+        return None
+
+
+DONE = FlashOp("done")
+DONE_CYCLES = 20  # estimate: read the status register, clear the flags
+
+
+def new_flash(profile: SimProfile, image_bytes: int) -> TableStore:
+    """A flash of the profile's geometry holding just the two table slots."""
+    from pluto.firmware_sim.flash import slot_pages_for
+
+    pages = 2 * slot_pages_for(image_bytes, profile.flash_page_bytes)
+    return TableStore(Flash(pages, profile.flash_page_bytes, profile.flash_program_bytes),
+                      image_bytes)

@@ -1,0 +1,126 @@
+"""``pluto sim``: the firmware on a simulated MCU — parse, call firmware_sim, print.
+
+Exit codes: 0 ok; 1 when the timing gate fails (``--baseline`` regression or
+``--fail-on-miss``), naming the task and the figure; 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def add(sub: Any) -> None:
+    """Register ``pluto sim`` on an ``argparse`` subparsers object."""
+    p = sub.add_parser("sim", help="cycle-counted MCU simulation of the firmware on a recording")
+    p.add_argument("recording", type=Path, nargs="?", help="raw subject folder or dataset root")
+    p.add_argument("--artifacts", type=Path, default=None, help="pluto export folder (int8)")
+    p.add_argument("--profile", default="cortex-m4f-168", help="built-in name or a .toml file")
+    p.add_argument("--list-profiles", action="store_true", help="print the profiles and exit")
+    p.add_argument("--detector", default=None, help="detector name (default int8)")
+    p.add_argument("--trace", type=Path, default=None, help="write a Perfetto trace JSON here")
+    p.add_argument("--trace-seconds", type=float, default=60.0,
+                   help="trace only the first seconds (0: all)")
+    p.add_argument("--stf", type=int, default=None, metavar="SEED",
+                   help="seeded simulated tracking failures")
+    p.add_argument("--power-cut", default=None, metavar="CYCLE|every-write|random")
+    p.add_argument("--seed", type=int, default=0, help="seed of random power cuts")
+    p.add_argument("--seconds", type=float, default=None, help="simulate the first seconds")
+    p.add_argument("--ring", type=int, default=64, help="IMU ring buffer capacity (samples)")
+    p.add_argument("--policy", choices=["dm", "rm"], default="dm")
+    p.add_argument("--priority", action="append", default=[], metavar="TASK=N")
+    p.add_argument("--out", type=Path, default=None, help="write timing.json and outputs here")
+    p.add_argument("--force", action="store_true", help="replace an existing --out folder")
+    p.add_argument("--baseline", type=Path, default=None, help="timing.json to compare with")
+    p.add_argument("--max-regression", default="5%", help="allowed growth (default 5%%)")
+    p.add_argument("--fail-on-miss", action="store_true", help="exit 1 on any deadline miss")
+    p.set_defaults(func=cmd_sim)
+
+
+def _power_cut(text: str | None) -> int | str | None:
+    from pluto.runtime.errors import ConfigError
+
+    if text is None or text in ("every-write", "random"):
+        return text
+    try:
+        return int(text.replace("_", ""))
+    except ValueError:
+        raise ConfigError(f"--power-cut {text!r}: expected a cycle, every-write or "
+                          "random") from None
+
+
+def _priorities(items: list[str]) -> tuple[tuple[str, int], ...]:
+    from pluto.runtime.errors import ConfigError
+
+    out = []
+    for item in items:
+        name, _, value = item.partition("=")
+        try:
+            out.append((name, int(value)))
+        except ValueError:
+            raise ConfigError(f"--priority {item!r}: expected TASK=INTEGER") from None
+    return tuple(out)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from pluto import firmware_sim
+    from pluto.firmware_sim import gate, outputs, profiles, report, trace
+    from pluto.runtime.errors import ConfigError
+
+    if args.list_profiles:
+        for p in profiles.PROFILES.values():
+            print(profiles.describe(p))
+        return 0
+    if args.recording is None:
+        raise ConfigError("pluto sim: expected a RECORDING (or --list-profiles)")
+    max_regression = gate.parse_fraction(args.max_regression)
+    baseline = gate.load_baseline(args.baseline) if args.baseline is not None else None
+    settings = firmware_sim.SimSettings(
+        ring_capacity=args.ring, policy=args.policy, priorities=_priorities(args.priority),
+        power_cut=_power_cut(args.power_cut), power_cut_seed=args.seed,
+        trace=args.trace is not None)
+    bar = _bar()
+    result = firmware_sim.simulate(args.recording, artifacts=args.artifacts,
+                                   profile=args.profile, detector=args.detector,
+                                   settings=settings, stf_seed=args.stf, seconds=args.seconds,
+                                   progress=bar)
+    if bar is not None:
+        bar.close()
+    timing = report.timing(result)
+    print(report.summary(timing))
+    for line in report.bound_lines(timing):
+        print(f"  {line}")
+    if args.trace is not None:
+        n = trace.write_trace(args.trace, result, args.trace_seconds or None)
+        print(f"wrote {args.trace} ({n} trace events; open it in ui.perfetto.dev)")
+    if args.out is not None:
+        outputs.write_outputs(args.out, result, timing, overwrite=args.force)
+        print(f"wrote {args.out}/ (timing.json, summary.txt, detector_states.csv, "
+              "trajectory.csv, verdicts.csv)")
+    failures = [] if baseline is None else gate.regressions(timing, baseline, max_regression)
+    if args.fail_on_miss:
+        failures += gate.misses(timing)
+    for line in failures:
+        print(f"pluto sim: timing gate: {line}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+class _Bar:
+    def __init__(self) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=0, unit="samples", desc="simulating", leave=False)
+
+    def __call__(self, done: int, total: int) -> None:
+        self.bar.total = total
+        self.bar.n = done
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _bar() -> _Bar | None:
+    return _Bar() if sys.stderr.isatty() else None
