@@ -116,6 +116,15 @@ def _interference(w: int, others: Sequence[Entity], add: Sequence[int]) -> list[
     return out
 
 
+def _utilisation(e: Entity, others: Sequence[Entity], adds: Sequence[int], cs: int) -> float:
+    """Long-run CPU share of ``e`` and everything that can interfere with it."""
+    u = 0.0 if e.arrival is None else (e.cycles + cs) / e.arrival.period
+    for o, extra in zip(others, adds, strict=True):
+        if o.arrival is not None:
+            u += (o.cycles + extra) / o.arrival.period
+    return u
+
+
 def analyse(entities: Sequence[Entity], context_switch: int) -> list[Bound]:
     """Bounds for every entity (handlers, then tasks by descending priority)."""
     irqs = [e for e in entities if e.is_irq]
@@ -142,7 +151,12 @@ def analyse(entities: Sequence[Entity], context_switch: int) -> list[Bound]:
         adds = [0] * len(irqs) + [2 * context_switch] * len(hp)
         best: Bound | None = None
         q = 0
-        unbounded = False
+        unbounded = _utilisation(e, others, adds, context_switch) >= 1.0
+        if unbounded:  # the busy period never ends: no finite bound
+            terms = _interference(own + blocking, others, adds)
+            out.append(Bound(e.name, e.cycles, context_switch, blocking, 1, terms, None, jit,
+                             e.deadline, 0, period or 0))
+            continue
         while q < MAX_JOBS:
             w = (q + 1) * own + blocking
             terms = _interference(w, others, adds)

@@ -115,3 +115,33 @@ def test_time_going_backwards_is_refused() -> None:
     with pytest.raises(ConfigError, match="went backwards"):
         Engine([TaskSpec("F", 1, 10)], [IrqSpec("imu", [0, 5, 3], 1, feeds="F",
                                                 ring_capacity=1)])
+
+
+def test_running_in_slices_changes_nothing() -> None:
+    tasks = [TaskSpec("A", 2, 4, cycles=2), TaskSpec("B", 1, 40, cycles=13)]
+    irqs = [IrqSpec("tA", list(range(0, 400, 4)), 1, feeds="A", ring_capacity=9),
+            IrqSpec("tB", list(range(0, 400, 40)), 0, feeds="B", ring_capacity=9)]
+    whole = Engine(tasks, irqs, context_switch_cycles=1)
+    whole.run()
+    sliced = Engine(tasks, irqs, context_switch_cycles=1)
+    while not sliced.done:
+        sliced.run(sliced.now + 7)
+    assert [lg.rows for lg in sliced.logs] == [lg.rows for lg in whole.logs]
+    assert (sliced.idle_cycles, sliced.now, sliced.misses) == (whole.idle_cycles, whole.now,
+                                                               whole.misses)
+
+
+class Timed(NoWork):
+    def on_finish(self, engine: Engine, task: int, job: list[Any]) -> None:
+        if len(engine.logs[task].rows) == 1:
+            engine.release_at(engine.now + 50, task, engine.now + 50)
+
+
+def test_timer_release_costs_no_cpu() -> None:
+    # F (10) at 0 via a zero-cost interrupt; its finish arms a timer 50 cycles later.
+    tasks = [TaskSpec("F", 1, 100, cycles=10)]
+    e = Engine(tasks, [IrqSpec("t", [0], 0, feeds="F", ring_capacity=1)])
+    e.workload = Timed(e.tasks)
+    e.run()
+    assert e.logs[0].start == [0, 60] and e.logs[0].finish == [10, 70]
+    assert e.idle_cycles == 50
