@@ -2,8 +2,9 @@
 
 Stages in data-flow order: synthetic recordings → train Pluto (TCN + logit
 LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
-report) → [firmware simulation and hardware-in-the-loop replay slot in here
-when they are built] → evaluation report. Nothing needs hardware, a network
+report) → firmware simulation on the default and the smallest MCU profile
+(timing table, trace) → [hardware-in-the-loop replay slots in here when it is
+built] → evaluation report. Nothing needs hardware, a network
 or a GPU. Everything goes under ``out`` (replaced on each run).
 
 With ``real_data`` (the CLI passes :data:`DEFAULT_REAL_DATA` when that folder
@@ -44,14 +45,40 @@ QUICK = DemoSettings(
 DEFAULT_REAL_DATA = Path("../shared/data/classyglass_head_imu")
 
 NOT_BUILT = (
-    ("firmware simulation", "cycle-counted MCU simulation of the firmware (not built yet)"),
     ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
 )
+SIM_SECONDS = 60.0  # the firmware simulation runs on the test subject's first minute
 
 
 def _stage(k: int, text: str) -> float:
     print(f"[{k}/6] {text}", flush=True)
     return time.perf_counter()
+
+
+def simulate_stage(data: Path, artifacts: Path, out: Path) -> dict[str, Path]:
+    """Stage 4: the firmware on the default and the smallest MCU profile (timing table,
+    RTA bounds, trace); returns the folders written."""
+    from pluto import firmware_sim
+    from pluto.firmware_sim import inputs, outputs, profiles, report, trace
+
+    pair = (profiles.DEFAULT_PROFILE, profiles.SMALLEST_PROFILE)
+    t0 = _stage(4, f"firmware simulation: first {SIM_SECONDS:g} s of the test subject on "
+                   f"{' and '.join(p.name for p in pair)} (int8 detector at 10 Hz)")
+    rec = inputs.load_recording(inputs.subject_folder(data), seconds=SIM_SECONDS)
+    written = {}
+    for prof in pair:
+        result = firmware_sim.simulate(rec.samples, rec.velocities, profile=prof,
+                                       artifacts=artifacts,
+                                       settings=firmware_sim.SimSettings(trace=True))
+        timing = report.timing(result)
+        folder = out / prof.name
+        outputs.write_outputs(folder, result, timing, overwrite=True)
+        trace.write_trace(folder / "trace.json", result)
+        print("\n".join("      " + line for line in report.summary(timing).splitlines()))
+        written[f"sim {prof.name}"] = folder
+    print(f"      {out}/ (timing.json, trace.json: open in ui.perfetto.dev) in "
+          f"{time.perf_counter() - t0:.0f} s")
+    return written
 
 
 def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
@@ -96,7 +123,9 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
     written["artifacts"] = exp.out_dir
     print(f"      {exp.out_dir}/ in {time.perf_counter() - t0:.0f} s")
 
-    for k, (name, what) in enumerate(NOT_BUILT, start=4):
+    written.update(simulate_stage(data, exp.out_dir, out / "sim"))
+
+    for k, (name, what) in enumerate(NOT_BUILT, start=5):
         print(f"[{k}/6] {name}: {what}")
 
     real = "" if real_data is None else f"; real-data section from {real_data}"

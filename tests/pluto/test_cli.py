@@ -68,6 +68,10 @@ def test_synth_md_and_demo_quick(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["demo", "--quick", "--out", str(tmp_path / "demo")]) == 0
     text = capsys.readouterr().out
     assert "not built yet" in text
+    assert "[4/6] firmware simulation" in text and "cortex-m4f-84" in text
+    for prof in ("cortex-m4f-168", "cortex-m4f-84"):
+        assert (tmp_path / "demo" / "sim" / prof / "timing.json").is_file()
+        assert (tmp_path / "demo" / "sim" / prof / "trace.json").is_file()
     assert (tmp_path / "demo" / "data" / "md" / "test").is_dir()
     listed = [line.split()[-1].rstrip("/") for line in text.split("written:")[1].splitlines()
               if line.strip()]
