@@ -87,6 +87,7 @@ def main() -> None:
     prof = profiles.resolve(args.profile)
     tot: dict[str, float] = {"real": 0.0, "full": 0.0, "logic": 0.0, "offline": 0.0,
                              "sched": 0.0, "samples": 0.0, "misses": 0.0}
+    bodies: dict[str, float] = {}
     for ref in refs:
         rec = inputs.load_recording(Path(ref.path))
         real = (rec.samples[-1].t_us - rec.samples[0].t_us) / 1e6
@@ -112,12 +113,16 @@ def main() -> None:
                        ("offline", offline), ("sched", sched),
                        ("samples", len(rec.samples)), ("misses", len(result.misses))):
             tot[key] += v
+        for name, v in result.logic_by_body.items():
+            bodies[name] = bodies.get(name, 0.0) + v
     print(f"total: {tot['samples']:.0f} samples, {tot['real'] / 60:.1f} min simulated on "
           f"{prof.name}, load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"full firmware simulation: {tot['full']:.1f} s wall = {tot['real'] / tot['full']:.1f}×"
           f" real time; firmware logic {tot['logic']:.1f} s "
           f"({100 * tot['logic'] / tot['full']:.0f} %), scheduler + cost model + recording "
           f"{tot['full'] - tot['logic']:.1f} s ({100 * (1 - tot['logic'] / tot['full']):.0f} %)")
+    print("firmware logic by body: " + ", ".join(f"{k} {v:.1f} s" for k, v in
+                                                 sorted(bodies.items())))
     print(f"offline run_offline (logic only): {tot['offline']:.1f} s = "
           f"{tot['real'] / tot['offline']:.1f}× real time")
     print(f"scheduler alone (same jobs and cycles, no logic): {tot['sched']:.2f} s = "

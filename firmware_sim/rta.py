@@ -5,9 +5,12 @@ Tindell, Burns & Wellings 1994, with Lehoczky's busy-period jobs)::
 
     w_q = (q+1)·(C_i + cs) + B_i + Σ_k ⌈(w_q + J_k)/T_k⌉·C_k      interrupt handlers k
                                   + Σ_j ⌈(w_q + J_j)/T_j⌉·(C_j + 2cs)   higher tasks j
-    R_i = max over q of (w_q − q·T_i + J_i),   q = 0, 1, … while w_q + J_i > (q+1)·T_i
+    R_i = max(w_0, max over q ≥ 1 of (w_q − q·T_i + J_i)),  q = 0, 1, … while
+          w_q + J_i > (q+1)·T_i
 
-``cs`` is the context switch: a job pays one to start, and each higher-priority
+Responses are measured from each job's own event (the sample instant), so
+job 0 of the busy period needs no jitter term; job *q* can have its event as
+early as *qT − J* after job 0's. ``cs`` is the context switch: a job pays one to start, and each higher-priority
 job one for itself plus one for resuming the job it preempted. ``B_i`` is the
 longest non-preemptible job of a lower-priority task (a flash operation), plus
 its switch. Handlers preempt everything and do not nest, so a handler's own
@@ -169,7 +172,7 @@ def analyse(entities: Sequence[Entity], context_switch: int) -> list[Bound]:
             else:
                 unbounded = True
                 break
-            r = w - q * (period or 0) + jit
+            r = w if q == 0 else w - q * (period or 0) + jit
             if best is None or r > (best.response or 0):
                 best = Bound(e.name, e.cycles, context_switch, blocking, q + 1, terms, r, jit,
                              e.deadline, w, period or 0)
@@ -197,6 +200,6 @@ def formula(b: Bound) -> str:
         return " + ".join(parts) + " = unbounded (utilisation ≥ 1)"
     tail = f" = {b.busy}"
     q = b.jobs_in_busy_period - 1
-    if q or b.jitter:
+    if q:
         tail += f"; R = w − {q}·T {b.period} + J {b.jitter} = {b.response}"
     return " + ".join(parts) + tail

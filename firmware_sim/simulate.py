@@ -143,6 +143,7 @@ class SimResult:
     ring_log: list[tuple[int, int]] = field(default_factory=list)
     lost_to_reboot: int = 0
     logic_seconds: float = 0.0
+    logic_by_body: dict[str, float] = field(default_factory=dict)
 
 
 def task_set(profile: SimProfile, fws: FirmwareSettings, settings: SimSettings) -> list[TaskSpec]:
@@ -264,7 +265,8 @@ def simulate(samples: Sequence[ImuSample], velocities: Sequence[tuple[int, Vec3 
         exhaustive, det_source, image_bytes, store.slot_pages * profile.flash_page_bytes,
         _payload_bytes(bundle), fw.window_samples, _activation_bytes(bundle),
         agg["irqlog"], agg["ringlog"], agg["lost"],
-        timing.seconds if timing is not None else 0.0)
+        timing.seconds if timing is not None else 0.0,
+        dict(timing.by_body) if timing is not None else {})
 
 
 def _cuts(settings: SimSettings, first: int, last: int) -> list[int]:
@@ -351,6 +353,7 @@ class _Timed:
 
     def __init__(self, fw: Firmware, clock: Callable[[], float]) -> None:
         self.fw, self.clock, self.seconds = fw, clock, 0.0
+        self.by_body: dict[str, float] = {}
 
     def wrap(self, fw: Firmware) -> Firmware:
         self.fw = fw
@@ -358,12 +361,14 @@ class _Timed:
         for name in ("filter_step", "detector_step", "calibration_step", "push_velocity"):
             body = getattr(type(fw), name)
 
-            def call(*args: Any, _body: Any = body) -> Any:
+            def call(*args: Any, _body: Any = body, _name: str = name) -> Any:
                 t0 = timed.clock()
                 try:
                     return _body(timed.fw, *args)
                 finally:
-                    timed.seconds += timed.clock() - t0
+                    dt = timed.clock() - t0
+                    timed.seconds += dt
+                    timed.by_body[_name] = timed.by_body.get(_name, 0.0) + dt
 
             setattr(fw, name, call)
         return fw
