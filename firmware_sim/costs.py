@@ -188,7 +188,9 @@ def detector_parts(payload: pf.Payload, profile: SimProfile) -> dict[str, int]:
 
 def measured_detector_cycles(folder: Path, profile: SimProfile,
                              payload_sha256: str | None = None) -> int | None:
-    """Cycles per inference for ``profile.core`` from ``device_c_cycles.json``, if usable.
+    """Cycles per inference for ``profile.core`` from ``device_c_cycles.json``, if usable,
+    with the profile's wait-state factor applied unless the file says it was measured
+    with wait states (``wait_states`` > 0).
 
     None when the file is absent, has no entry for the core, or was measured on
     another payload; :class:`ModelArtifactError` when it exists but is malformed.
@@ -211,22 +213,25 @@ def measured_detector_cycles(folder: Path, profile: SimProfile,
     if not isinstance(cycles, int) or cycles <= 0:
         raise ModelArtifactError(f"{path}: cores.{profile.core}.cycles_per_inference="
                                  f"{cycles!r}; expected an int > 0")
-    return cycles
+    return cycles if data.get("wait_states") else _scaled(profile, cycles)
 
 
 def detector_cycles(profile: SimProfile, payload: pf.Payload | None,
-                    artifacts: Path | None = None) -> tuple[int, str]:
-    """One detector job's cycles and where they come from (measured file, payload model)."""
+                    artifacts: Path | None = None, payload_file: Path | None = None
+                    ) -> tuple[int, str]:
+    """One detector job's cycles and where they come from (measured file, payload model).
+
+    ``payload_file``: the bundle's payload binary, whose SHA-256 a measured figure
+    must carry to be used."""
     if "detector" in profile.measured:
         return profile.measured["detector"], f"profile {profile.name} measured"
     if artifacts is not None and payload is not None:
         sha = None
-        blob = Path(artifacts) / "payload.bin"
-        if blob.is_file():
-            sha = hashlib.sha256(blob.read_bytes()).hexdigest()
+        if payload_file is not None and Path(payload_file).is_file():
+            sha = hashlib.sha256(Path(payload_file).read_bytes()).hexdigest()
         got = measured_detector_cycles(Path(artifacts), profile, sha)
         if got is not None:
-            return _scaled(profile, got), f"{MEASURED_CYCLES_FILE} ({profile.core}, emulated)"
+            return got, f"{MEASURED_CYCLES_FILE} ({profile.core}, emulated)"
     if payload is None:
         return 0, "no payload"
     return _scaled(profile, sum(detector_parts(payload, profile).values())), \

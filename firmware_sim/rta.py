@@ -10,8 +10,9 @@ Tindell, Burns & Wellings 1994, with Lehoczky's busy-period jobs)::
 
 Responses are measured from each job's own event (the sample instant), so
 job 0 of the busy period needs no jitter term; job *q* can have its event as
-early as *qT − J* after job 0's. ``cs`` is the context switch: a job pays one to start, and each higher-priority
-job one for itself plus one for resuming the job it preempted. ``B_i`` is the
+early as *qT − J* after job 0's. ``cs`` is the context switch: a job pays
+one to start, and each higher-priority job one for itself plus one for
+resuming the job it preempted. ``B_i`` is the
 longest non-preemptible job of a lower-priority task (a flash operation), plus
 its switch. Handlers preempt everything and do not nest, so a handler's own
 bound is its cost plus the other sources' handlers in its window.

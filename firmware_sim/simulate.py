@@ -195,8 +195,10 @@ def simulate(samples: Sequence[ImuSample], velocities: Sequence[tuple[int, Vec3 
                 ring_capacity=settings.ring_capacity),
             IrqSpec("rx", rx_times, m.get("rx_isr", costs.isr_cycles(
                 profile, costs.RX_ISR_BODY_CYCLES)), notify=True)]
-    payload = getattr(getattr(fw.detector, "bundle", None), "payload", None)
-    det_cycles, det_source = costs.detector_cycles(profile, payload, artifacts)
+    bundle = getattr(fw.detector, "bundle", None)
+    payload = getattr(bundle, "payload", None)
+    det_cycles, det_source = costs.detector_cycles(
+        profile, payload, artifacts, None if bundle is None else bundle.path("payload"))
     image_bytes = len(fw.ahrs.table.to_bytes())
     store = new_flash(profile, image_bytes)
     recorder = TraceRecorder(len(samples))

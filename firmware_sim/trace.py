@@ -50,8 +50,9 @@ def events(result: SimResult, max_seconds: float | None = None) -> list[dict[str
         if keep(start):
             name = f"{result.irq_names[src]} isr"
             out.append({"name": name, "cat": "isr", "ph": "X", "pid": PID, "tid": tids[name],
-                        "ts": us(start), "dur": us(end) - us(start),
-                        "args": {"arrival_us": us(arrival), "latency_us": us(end) - us(arrival)}})
+                        "ts": us(start), "dur": round(us(end) - us(start), 4),
+                        "args": {"arrival_us": us(arrival),
+                                 "latency_us": round(us(end) - us(arrival), 4)}})
     for t in result.tasks:
         tid = tids[t.name]
         for k, (ev, rel, st, fin, charged, _) in enumerate(result.logs[t.name].rows):

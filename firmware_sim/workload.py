@@ -13,7 +13,8 @@ calls :meth:`Firmware.push_velocity`). Tasks and when their bodies run:
   job's *finish*, so the verdict exists only once the job is done and a late
   job really hands a late verdict to the filter (the firmware applies it from
   the next release on).
-* **calibration** — cost from the pending work (a still block, a field fit);
+* **calibration** — cost from the work pending at its start (a still block, a
+  field fit; work that becomes pending while it runs is absorbed uncharged);
   :meth:`Firmware.calibration_step` at the *finish*; a changed table queues a
   flash write: one flash job per erase/program of :meth:`TableStore.plan`. A
   table that changes while a write is in flight waits, and only the newest
@@ -83,7 +84,6 @@ class FirmwareWorkload:
         self.inflight: tuple[FlashOp, int] | None = None  # background op and its ready cycle
         self.verdicts: list[tuple[int, int]] = []
         self.table_writes: list[tuple[int, bytes]] = []
-        self._event_seq: dict[int, int] = {}
 
     # -- interrupts --------------------------------------------------------------------------
     def on_irq(self, engine: Engine, source: int, index: int) -> None:
@@ -114,8 +114,6 @@ class FirmwareWorkload:
         released = self.fw.filter_step(s)
         self.recorder.sample(self.fw, s)
         self._release_detector = released
-        if released:
-            self._event_seq[job[0]] = s.seq
         self._release_cal = self.fw.calibration_pending and not self.cal_queued
         if self.filter_measured is not None:
             return self.filter_measured
@@ -126,7 +124,7 @@ class FirmwareWorkload:
     def on_finish(self, engine: Engine, task: int, job: list[Any]) -> None:
         if task == self.t_filter:
             if self._release_detector:
-                engine.release(self.t_detector, job[0], self._event_seq.pop(job[0]))
+                engine.release(self.t_detector, job[0], self.samples[job[5]].seq)
             if self._release_cal:
                 self.cal_queued = True
                 engine.release(self.t_cal, job[0], self.samples[job[5]].seq)

@@ -97,6 +97,12 @@ def test_measured_detector_cycles_are_preferred(tmp_path: Path) -> None:
             "cycles_per_inference": 12345}}}))
     cycles, source = costs.detector_cycles(p, payload, tmp_path)
     assert cycles == int(np.ceil(12345 * p.wait_state_factor)) and "emulated" in source
+    blob = tmp_path / "detector_int8.bin"
+    blob.write_bytes(b"another payload")
+    data = json.loads((tmp_path / costs.MEASURED_CYCLES_FILE).read_text())
+    data["payload_sha256"] = "0" * 64  # measured on another payload: not used
+    (tmp_path / costs.MEASURED_CYCLES_FILE).write_text(json.dumps(data))
+    assert "estimate" in costs.detector_cycles(p, payload, tmp_path, blob)[1]
     board = profiles.from_mapping({"name": "b", "base": p.name, "measured": {"detector": 777}},
                                   "t")
     assert costs.detector_cycles(board, payload, tmp_path) == (777, "profile b measured")
