@@ -25,7 +25,9 @@ def add(sub: Any) -> None:
                    help="trace only the first seconds (0: all)")
     p.add_argument("--stf", type=int, default=None, metavar="SEED",
                    help="seeded simulated tracking failures")
-    p.add_argument("--power-cut", default=None, metavar="CYCLE|every-write|random")
+    p.add_argument("--power-cut", default=None, metavar="CYCLE|every-write|random",
+                   help="cut power at this cycle (t_us × clock from the recording's t = 0), at "
+                   "every write position of one table update, or 3 times at random")
     p.add_argument("--seed", type=int, default=0, help="seed of random power cuts")
     p.add_argument("--seconds", type=float, default=None, help="simulate the first seconds")
     p.add_argument("--ring", type=int, default=64, help="IMU ring buffer capacity (samples)")
