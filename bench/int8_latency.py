@@ -63,10 +63,11 @@ def main() -> None:
     from pluto.export.quantize import QuantizeSettings, quantize_int8
     from pluto.export.report import compare_with_ort, model_report, parity, write_report
     from pluto.export.train import train
-    from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+    from pluto.export.windows import WindowSet, make_splits, read_recordings
     from pluto.recordings.synth.generate import write_dataset
     from pluto.recordings.synth.profile import SynthSettings
     from pluto.runtime.int8 import Int8Interpreter
+    from pluto.runtime.ticks import window_ends
 
     out = args.out or Path(tempfile.mkdtemp(prefix="int8_bench_"))
     out.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ Temporal metrics (after Basseville & Nikiforov), computed separately for
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,3 +148,38 @@ def temporal(t_s: F64, truth: NDArray[np.integer], predicted: NDArray[np.integer
         match_events(gs, ds, float(t[0]), float(t[-1])),
         match_events(ge, de, float(t[0]), float(t[-1])),
     )
+
+
+def pool_events(parts: Sequence[EventScores], durations_s: Sequence[float]) -> EventScores:
+    """Event scores of several recordings as one: each recording is matched on its own (no
+    detection matches another recording's event); delays are pooled, false-positive
+    intervals are the intervals *within* each recording, pooled; FP times are shifted so the
+    recordings lie end to end; the lower bound uses the total duration."""
+    if len(parts) != len(durations_s) or not parts:
+        raise PlutoError(f"pool_events: {len(parts)} parts and {len(durations_s)} durations; "
+                         "expected equal, ≥ 1")
+    offsets = np.concatenate([[0.0], np.cumsum(durations_s)[:-1]])
+    d = np.concatenate([p.delays_s for p in parts])
+    iv = np.concatenate([np.diff(p.fp_times_s) for p in parts])
+    fp = np.concatenate([p.fp_times_s + o for p, o in zip(parts, offsets, strict=True)])
+    n_fp = sum(p.false_positives for p in parts)
+    return EventScores(
+        gt_events=sum(p.gt_events for p in parts),
+        detected=sum(p.detected for p in parts),
+        true_positives=sum(p.true_positives for p in parts),
+        missed=sum(p.missed for p in parts),
+        false_positives=n_fp,
+        delays_s=d,
+        fp_times_s=fp,
+        delay_mean_s=float(d.mean()) if len(d) else None,
+        delay_std_s=float(d.std()) if len(d) else None,
+        fp_interval_mean_s=float(iv.mean()) if len(iv) else None,
+        fp_interval_std_s=float(iv.std()) if len(iv) else None,
+        fp_interval_lower_bound_s=float(sum(durations_s)) / (n_fp + 1),
+    )
+
+
+def pool_temporal(parts: Sequence[Temporal], durations_s: Sequence[float]) -> Temporal:
+    """:func:`pool_events` for starts and stops."""
+    return Temporal(pool_events([p.starts for p in parts], durations_s),
+                    pool_events([p.stops for p in parts], durations_s))

@@ -31,3 +31,15 @@ DRIFT: dict[str, tuple[float, float]] = {
     "Pluto, STF": (7.58, 7.28),
     "KF, STF": (12.95, 15.07),
 }
+
+# Acceptance goals the evaluation checks, derived from the paper's figures above:
+# - Otsu on a realistic set lands near the paper's 0.746 (DESIGN.md: "if it scores 0.95 the
+#   generator is too easy"): within this range;
+OTSU_ACCURACY_RANGE: tuple[float, float] = (0.65, 0.85)
+# - Pluto's false alarms are rarer than Otsu's (paper: 14.9 / 8.9 s starts, 40.1 / 11.1 s stops,
+#   i.e. 1.7× and 3.6×; the goal is 3×) and than the TCN alone's (paper: 7× and 19×; goal 2×);
+FP_INTERVAL_VS_OTSU = 3.0
+FP_INTERVAL_VS_TCN = 2.0
+# - with a tracking failure Pluto drifts at most this fraction of the plain KF (paper: 7.58 /
+#   12.95 = 0.585, "a 40 % reduction").
+DRIFT_RATIO_GOAL = 0.6

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from pluto.evaluation import detectors
 from pluto.recordings import importers
-from pluto.runtime import preprocessing
+from pluto.runtime import preprocessing, timebase
 from pluto.runtime.orientation import OrientationFilter
 
 F64 = NDArray[np.float64]
@@ -50,7 +50,7 @@ def sanity_rows(
     """One row per recording: activity, duration and % of time labelled motion per detector."""
     rows = []
     stride = max(1, round(0.01 * rate_hz))
-    device = max(1, round(rate_hz / 10.0))
+    device = timebase.device_stride(rate_hz)
     for name, activity, files in importers.find_classyglass(src):
         sub = importers.classyglass_subject(files, name, activity, rate_hz).subject
         t = sub.accel_m_s2.t_s

@@ -53,6 +53,7 @@ class Results:
     real_data: list[dict[str, Any]] = field(default_factory=list)
     figures: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    per_subject: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _f(v: float | None, digits: int = 3) -> str:
@@ -69,7 +70,7 @@ def classification_table(r: Results) -> list[str]:
     lines = [
         "### Motion Detection Metrics",
         "",
-        f"Data: {r.data_source}; test subject `{r.subject}`. Motion is the positive class. "
+        f"Data: {r.data_source}; test subject(s) `{r.subject}`. Motion is the positive class. "
         "Paper columns: the authors' real test subject.",
         "",
         "| method | run | accuracy | precision | recall | F1 | paper accuracy | paper precision "
@@ -97,7 +98,7 @@ def temporal_table(r: Results) -> list[str]:
     lines = [
         "### Motion Detection Performance, [s]",
         "",
-        f"Data: {r.data_source}; test subject `{r.subject}`. Matching rule: "
+        f"Data: {r.data_source}; test subject(s) `{r.subject}`. Matching rule: "
         "`evaluation/metrics.py` (a GT event owns the window up to the next GT event of its "
         "kind; the first detection inside is its true positive). Delay: lower is better; "
         "interval between false positives: higher is better.",
@@ -124,7 +125,7 @@ def drift_table(r: Results) -> list[str]:
     lines = [
         "### Relative Positioning Drift, %",
         "",
-        f"Data: {r.data_source}; test subject `{r.subject}`; "
+        f"Data: {r.data_source}; test subject(s) `{r.subject}`; "
         f"{len(r.drift[0].per_segment_pct) if r.drift else 0} segments with one simulated "
         "tracking failure (STF) each; mean and σ over segments (`evaluation/navigation.py`).",
         "",
@@ -140,6 +141,22 @@ def drift_table(r: Results) -> list[str]:
     return lines
 
 
+def per_subject_table(r: Results) -> list[str]:
+    """Accuracy and F1 of every detector on every test subject (rows: detectors)."""
+    subjects = list(dict.fromkeys(row["subject"] for row in r.per_subject))
+    dets = list(dict.fromkeys(row["detector"] for row in r.per_subject))
+    cell = {(row["subject"], row["detector"]): row for row in r.per_subject}
+    lines = ["### Per test subject (accuracy / F1)", "",
+             f"Data: {r.data_source}.", "",
+             "| method | " + " | ".join(f"`{s}`" for s in subjects) + " |",
+             "|---|" + "---|" * len(subjects)]
+    for d in dets:
+        vals = [cell.get((s, d)) for s in subjects]
+        lines.append(f"| {d} | " + " | ".join(
+            "—" if v is None else f"{v['accuracy']:.3f} / {v['f1']:.3f}" for v in vals) + " |")
+    return lines
+
+
 def markdown(r: Results) -> str:
     out = ["# Pluto evaluation report", "", f"**Data: {r.data_source}.**", ""]
     if r.checks:
@@ -151,6 +168,8 @@ def markdown(r: Results) -> str:
         out.append("")
     out += ["## Tables", ""]
     out += [*classification_table(r), "", *temporal_table(r), "", *drift_table(r), ""]
+    if r.per_subject:
+        out += [*per_subject_table(r), ""]
     if r.figures:
         out += ["## Figures", ""]
         out += [f"![{name}]({rel})" for name, rel in r.figures.items()]
@@ -196,6 +215,7 @@ def as_json(r: Results) -> dict[str, Any]:
             for d in r.detectors
         ],
         "drift": [vars(row) for row in r.drift],
+        "per_subject": r.per_subject,
         "checks": [vars(c) for c in r.checks],
         "real_data": r.real_data,
         "figures": r.figures,

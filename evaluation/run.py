@@ -1,4 +1,4 @@
-"""``pluto eval``: every detector on the test subject, the navigation experiment, the report.
+"""``pluto eval``: every detector on every test subject, the navigation experiment, the report.
 
 Inputs: any Pluto-format dataset root (synthetic or a user's own, with raw
 and md flavours and a ``test`` split) and an artifacts folder written by
@@ -13,102 +13,22 @@ place.
 
 from __future__ import annotations
 
-import hashlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from pluto.evaluation import detectors, figures, metrics, navigation
+from pluto.evaluation import detectors, figures, metrics, navigation, paper
+from pluto.evaluation.artifacts import Artifacts, find_artifacts
 from pluto.evaluation.report import Check, DetectorResult, Results, write
 from pluto.recordings import atomic, dataset
-from pluto.runtime.errors import ModelArtifactError, PlutoError
+from pluto.runtime import timebase
+from pluto.runtime.errors import ConfigError, PlutoError
 
-DEVICE_HZ = 10.0
+DEVICE_HZ = timebase.DEVICE_HZ
 EVAL_STRIDE_S = 0.01
-
-
-@dataclass(frozen=True)
-class Artifacts:
-    """Model files found under an artifacts folder (``None``: not there)."""
-
-    onnx: dict[str, Path]  # "CNN", "LSTM", "TCN" (+ " int8")
-    logit_lstm_step: Path | None
-    payload: Path | None
-
-
-LISTINGS = ("manifest.json", "onnx_fp32.json", "int8_parity.json")
-
-
-def _listed_digests(folder: Path) -> dict[str, tuple[str, Path]]:
-    """``file name -> (sha256, listing)`` of every ``{"file", "sha256"}`` entry in the
-    JSON listings ``pluto export`` writes into ``folder``."""
-    found: dict[str, tuple[str, Path]] = {}
-
-    def walk(node: Any, src: Path) -> None:
-        if isinstance(node, dict):
-            f, h = node.get("file"), node.get("sha256")
-            if isinstance(f, str) and isinstance(h, str):
-                found.setdefault(f, (h, src))
-            for v in node.values():
-                walk(v, src)
-        elif isinstance(node, list):
-            for v in node:
-                walk(v, src)
-
-    for name in LISTINGS:
-        src = folder / name
-        if src.is_file():
-            try:
-                walk(json.loads(src.read_text(encoding="utf-8")), src)
-            except ValueError as exc:
-                raise ModelArtifactError(f"{src}: not readable JSON ({exc})") from None
-    return found
-
-
-def verify_listed(path: Path) -> Path:
-    """``path`` if a listing beside it (:data:`LISTINGS`) gives its SHA-256 and it matches.
-
-    Raises :class:`ModelArtifactError` when no listing names the file or the
-    file differs from it: nothing is loaded unverified.
-    """
-    path = Path(path)
-    entry = _listed_digests(path.parent).get(path.name)
-    if entry is None:
-        raise ModelArtifactError(
-            f"{path}: no SHA-256 for it in {', '.join(LISTINGS)} beside it; expected a "
-            "folder written by `pluto export`")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    if digest != entry[0]:
-        raise ModelArtifactError(f"{path}: SHA-256 {digest[:16]}…; {entry[1]} says "
-                                 f"{entry[0][:16]}… (file changed)")
-    return path
-
-
-def find_artifacts(root: Path | None) -> Artifacts:
-    """Look for the files ``pluto export`` writes (first match wins, sorted paths), each
-    verified against its export listing (:func:`verify_listed`)."""
-    if root is None:
-        return Artifacts({}, None, None)
-    root = Path(root)
-    if not root.is_dir():
-        raise PlutoError(f"{root}: artifacts folder not found; run `pluto export` first")
-    found: dict[str, Path] = {}
-    for name in ("cnn", "lstm", "tcn"):
-        for suffix, label in (("", ""), ("_int8", " int8")):
-            hits = sorted(root.rglob(f"{name}{suffix}.onnx"))
-            if hits:
-                found[name.upper() + label] = verify_listed(hits[0])
-    steps = [verify_listed(p) for p in sorted(root.rglob("logit_lstm_step.onnx"))[:1]]
-    manifests = [
-        m
-        for m in sorted(root.rglob("manifest.json"))
-        if "payload" in json.loads(m.read_text()).get("artifacts", {})
-    ]
-    return Artifacts(found, steps[0] if steps else None, manifests[0].parent if manifests else None)
 
 
 def data_source(root: Path) -> str:
@@ -124,26 +44,51 @@ def data_source(root: Path) -> str:
     return f"real or user-supplied recordings from {root} (no synth.json)"
 
 
-def _test_subject(root: Path) -> tuple[dataset.RawSubject, dataset.MdSubject, str]:
-    md_refs = [r for r in dataset.discover(root, "md") if r.split == "test"]
-    raw_refs = [r for r in dataset.discover(root, "raw") if r.split == "test"]
-    if not md_refs or not raw_refs:
+def _test_refs(root: Path, flavour: str) -> list[dataset.SubjectRef]:
+    try:
+        refs = dataset.discover(root, flavour)
+    except PlutoError:
+        return []
+    test = [r for r in refs if r.split == "test"]
+    return test if test else [r for r in refs if r.split == ""]
+
+
+def test_subjects(root: Path) -> list[tuple[dataset.RawSubject | None, dataset.MdSubject, str]]:
+    """Every test subject: ``(raw or None, md, "test/<name>")``, sorted by name.
+
+    The md flavour (``md/test/<subject>/``) is required: its labels score the
+    detectors. The raw flavour is optional: only the navigation experiment
+    needs it (for the motion capture); a subject without it is scored but has
+    no drift rows. A folder of subjects without splits counts as the test split.
+    """
+    root = Path(root)
+    md_refs = _test_refs(root, "md")
+    raw_refs = {r.name: r for r in _test_refs(root, "raw")}
+    if not md_refs:
+        found = f" (found raw subjects: {', '.join(sorted(raw_refs))})" if raw_refs else ""
         raise PlutoError(
-            f"{root}: expected raw/test/<subject>/ and md/test/<subject>/ "
-            "(run `pluto data md` to make the md flavour)"
-        )
-    md = dataset.read_md_subject(md_refs[0].path)
-    raw = dataset.read_raw_subject(next(r for r in raw_refs if r.name == md_refs[0].name).path)
-    return raw, md, f"test/{md.name}"
+            f"{root}: no md-flavour test subjects (md/test/<subject>/inertial.csv + gt.csv)"
+            f"{found}; the detectors are scored on the md flavour's labels: make it with "
+            f"`pluto data md {root / 'raw'} --out {root}`")
+    out = []
+    for ref in sorted(md_refs, key=lambda r: r.name):
+        md = dataset.read_md_subject(ref.path)
+        raw = (dataset.read_raw_subject(raw_refs[ref.name].path) if ref.name in raw_refs
+               else None)
+        out.append((raw, md, f"{ref.split or 'test'}/{md.name}"))
+    return out
 
 
 def run_detectors(md: dataset.MdSubject, art: Artifacts) -> dict[str, tuple[NDArray[np.int8], str]]:
     """Per-sample labels of every available detector, with how each was run."""
     t = md.inertial.t_s
     accel = md.inertial.values[:, :3].astype(np.float32)
-    rate = 1.0 / float(np.median(np.diff(t)))
+    rate = timebase.rate_hz(t, f"{md.name}/inertial.csv")
     stride = max(1, round(EVAL_STRIDE_S * rate))
-    dev = max(1, round(rate / DEVICE_HZ))
+    try:
+        dev = timebase.device_stride(rate, DEVICE_HZ)
+    except ConfigError as exc:
+        raise ConfigError(f"{md.name}: {exc}") from None
     out: dict[str, tuple[NDArray[np.int8], str]] = {
         "Otsu": (detectors.run_otsu(t, md.inertial.values[:, :3]), "every sample")
     }
@@ -177,14 +122,16 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
     rows = {r.condition: r for r in drift}
     checks: list[Check] = []
     otsu = by["Otsu"].classification.accuracy
-    checks.append(Check("Otsu accuracy within 0.65–0.85", f"{otsu:.3f}", 0.65 <= otsu <= 0.85))
+    lo, hi = paper.OTSU_ACCURACY_RANGE
+    checks.append(Check(f"Otsu accuracy within {lo}–{hi}", f"{otsu:.3f}", lo <= otsu <= hi))
     pluto = next((by[k] for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in by), None)
     if pluto is not None:
         c = pluto.classification
+        acc, _, _, f1 = paper.CLASSIFICATION["Pluto"]
         checks.append(
-            Check(f"{pluto.name}: accuracy ≥ 0.874", f"{c.accuracy:.3f}", c.accuracy >= 0.874)
+            Check(f"{pluto.name}: accuracy ≥ {acc}", f"{c.accuracy:.3f}", c.accuracy >= acc)
         )
-        checks.append(Check(f"{pluto.name}: F1 ≥ 0.887", f"{c.f1:.3f}", c.f1 >= 0.887))
+        checks.append(Check(f"{pluto.name}: F1 ≥ {f1}", f"{c.f1:.3f}", c.f1 >= f1))
         tcn = by.get("TCN (ORT)")
         for kind in ("starts", "stops"):
             p = getattr(pluto.temporal, kind)
@@ -193,9 +140,9 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
             ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
             checks.append(
                 Check(
-                    f"{kind}: Pluto FP interval ≥ 3 × Otsu's",
+                    f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_OTSU:g} × Otsu's",
                     f"{pv:.2f} vs {ov:.2f} s",
-                    pv >= 3 * ov,
+                    pv >= paper.FP_INTERVAL_VS_OTSU * ov,
                 )
             )
             if tcn is not None:
@@ -203,18 +150,18 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
                 tv = q.fp_interval_mean_s or q.fp_interval_lower_bound_s
                 checks.append(
                     Check(
-                        f"{kind}: Pluto FP interval ≥ 2 × TCN's",
+                        f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_TCN:g} × TCN's",
                         f"{pv:.2f} vs {tv:.2f} s",
-                        pv >= 2 * tv,
+                        pv >= paper.FP_INTERVAL_VS_TCN * tv,
                     )
                 )
     if "Pluto, STF" in rows and "KF, STF" in rows:
         a, b = rows["Pluto, STF"].mean_pct, rows["KF, STF"].mean_pct
         checks.append(
             Check(
-                "drift: Pluto with STF ≤ 0.6 × KF with STF",
+                f"drift: Pluto with STF ≤ {paper.DRIFT_RATIO_GOAL:g} × KF with STF",
                 f"{a:.2f} % vs {b:.2f} % (ratio {a / b:.2f})",
-                a <= 0.6 * b,
+                a <= paper.DRIFT_RATIO_GOAL * b,
             )
         )
     return checks
@@ -247,6 +194,18 @@ def evaluate(
         return _evaluate_into(tmp, data_root, artifacts, stf, real_data)
 
 
+def _pool_drift(rows_per_subject: list[list[navigation.DriftRow]]) -> list[navigation.DriftRow]:
+    """Drift rows over every subject's segments (mean and σ over all segments)."""
+    if len(rows_per_subject) <= 1:
+        return rows_per_subject[0] if rows_per_subject else []
+    out = []
+    for k, row in enumerate(rows_per_subject[0]):
+        vals = np.concatenate([np.asarray(rows[k].per_segment_pct) for rows in rows_per_subject])
+        out.append(navigation.DriftRow(row.condition, float(np.mean(vals)), float(np.std(vals)),
+                                       tuple(float(v) for v in vals)))
+    return out
+
+
 def _evaluate_into(
     out: Path,
     data_root: Path,
@@ -254,46 +213,82 @@ def _evaluate_into(
     stf: navigation.StfSettings,
     real_data: Path | None,
 ) -> Results:
-    raw, md, subject = _test_subject(Path(data_root))
+    subjects = test_subjects(Path(data_root))
     art = find_artifacts(artifacts)
-    labels = run_detectors(md, art)
-    t = md.inertial.t_s
-    res = [
-        DetectorResult(
-            name, metrics.classification(md.motion, y), metrics.temporal(t, md.motion, y), how
-        )
-        for name, (y, how) in labels.items()
-    ]
-    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in labels), None)
-    stills: dict[str, NDArray[np.bool_] | None] = {"KF": None}
-    if pluto_key is not None:
-        stills["Pluto"] = labels[pluto_key][0] == 0
-    stills["Oracle"] = md.motion == 0
-    truth = navigation.ground_truth(raw, md)
-    segs, drift, tracks = navigation.experiment(md, truth, stills, stf)
-    notes = (
-        []
-        if pluto_key
-        else [
-            "No Pluto artefacts found: the navigation rows use Otsu-free "
-            "KF and the ground-truth oracle only."
-        ]
-    )
+    per_subject: list[dict[str, Any]] = []
+    results: dict[str, list[tuple[DetectorResult, float]]] = {}
+    all_labels: dict[str, list[NDArray[np.int8]]] = {}
+    truth_parts: list[NDArray[np.int8]] = []
+    drift_parts: list[list[navigation.DriftRow]] = []
+    nav_subject = None
+    notes: list[str] = []
+    for raw, md, name in subjects:
+        labels = run_detectors(md, art)
+        t = md.inertial.t_s
+        truth_parts.append(md.motion)
+        for det, (y, how) in labels.items():
+            dr = DetectorResult(det, metrics.classification(md.motion, y),
+                                metrics.temporal(t, md.motion, y), how)
+            results.setdefault(det, []).append((dr, float(t[-1] - t[0])))
+            all_labels.setdefault(det, []).append(y)
+            per_subject.append({"subject": name, "detector": det,
+                                "accuracy": dr.classification.accuracy,
+                                "f1": dr.classification.f1})
+        pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)")
+                          if k in labels), None)
+        if raw is None or raw.mocap is None:
+            notes.append(f"{name}: no raw flavour with optitrack_gt.csv, so no navigation rows.")
+            continue
+        stills: dict[str, NDArray[np.bool_] | None] = {"KF": None}
+        if pluto_key is not None:
+            stills["Pluto"] = labels[pluto_key][0] == 0
+        stills["Oracle"] = md.motion == 0
+        truth = navigation.ground_truth(raw, md)
+        segs, drift, tracks = navigation.experiment(md, truth, stills, stf)
+        drift_parts.append(drift)
+        if nav_subject is None:
+            nav_subject = (md, name, segs, tracks, labels)
+    res = []
+    for det, parts in results.items():
+        y = np.concatenate(all_labels[det])
+        truth_all = np.concatenate(truth_parts)
+        temporal = metrics.pool_temporal([d.temporal for d, _ in parts], [s for _, s in parts])
+        res.append(DetectorResult(det, metrics.classification(truth_all, y), temporal,
+                                  parts[0][0].cadence))
+    drift = _pool_drift(drift_parts)
+    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in results),
+                     None)
+    if not pluto_key:
+        notes.append("No Pluto artefacts found: the navigation rows use the plain KF and the "
+                     "ground-truth oracle only.")
     missing = {"CNN", "LSTM", "TCN"} - set(art.onnx)
     if missing:
         notes.append(f"Not evaluated (no artefacts): {', '.join(sorted(missing))}.")
-    r = Results(data_source(Path(data_root)), subject, res, drift, _checks(res, drift), notes=notes)
+    names = [name for _, _, name in subjects]
+    if len(names) > 1:
+        notes.append(f"{len(names)} test subjects ({', '.join(names)}): the tables pool them "
+                     "(classification over all samples; temporal events matched within each "
+                     "recording, then pooled; drift over every subject's segments); the "
+                     "per-subject table gives each one.")
+    r = Results(data_source(Path(data_root)), ", ".join(names), res, drift,
+                _checks(res, drift), notes=notes, per_subject=per_subject)
     if real_data is not None:
         from pluto.evaluation.realdata import sanity_rows
 
         models = {k: v for k, v in art.onnx.items() if not k.endswith("int8")}
-        rate = 1.0 / float(np.median(np.diff(t)))
+        rate = timebase.rate_hz(subjects[0][1].inertial.t_s)
         r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate)
         r.notes.append(
             f"Real-data section: ClassyGlass head IMU ({real_data}; real data, 100 Hz resampled "
             f"to {rate:.0f} Hz, orientation from the firmware's own filter, no per-sample "
             "labels): % of time each detector labels motion."
         )
+    md, subject, segs, tracks, labels = (nav_subject if nav_subject is not None else
+                                         (subjects[0][1], subjects[0][2], [], {},
+                                          run_detectors(subjects[0][1], art)))
+    t = md.inertial.t_s
+    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in labels),
+                     None)
     src = r.data_source.split(" (")[0]
     w0 = float(t[0]) + 0.25 * float(t[-1] - t[0])
     preds = {k: labels[k][0] for k in ("Otsu", pluto_key) if k}
@@ -309,6 +304,9 @@ def _evaluate_into(
     r.figures["start_delays"] = figures.delay_histogram(
         out / "start_delays.png", delays, f"Motion-start detection delay ({src} data)"
     ).name
+    if not segs:
+        write(out, r)
+        return r
     keys = {k: v for k, v in tracks.items() if k in ("Pluto, STF", "KF, STF")}
     if not any(k.startswith("Pluto") for k in keys):
         keys = {k: v for k, v in tracks.items() if k in ("Oracle, STF", "KF, STF")}

@@ -80,7 +80,8 @@ def export_run(
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
     from pluto.export.report import compare_with_ort, model_report, parity, write_report
-    from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+    from pluto.export.windows import WindowSet, make_splits, read_recordings
+    from pluto.runtime.ticks import window_ends
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     config = runs.load_config(run_dir)

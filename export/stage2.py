@@ -13,7 +13,8 @@ sequence from a zero state in one pass, as the device does; early stopping
 on its loss, the best epoch's weights restored.
 
 :func:`run_pluto` is the device's view on a recording: TCN + LogitLSTM every
-``device_stride`` samples, the label held until the next tick.
+``device_stride`` samples, the label held until the next tick
+(:func:`pluto.runtime.ticks.run_pluto`, shared with the evaluation).
 """
 
 from __future__ import annotations
@@ -30,7 +31,9 @@ from tqdm import tqdm
 
 from pluto.export.fitting import Clock, FitOutcome, predict_logits
 from pluto.export.models import LogitLSTM, WindowModel
-from pluto.export.windows import Recording, WindowSet, window_ends
+from pluto.export.windows import Recording, WindowSet
+from pluto.runtime import ticks
+from pluto.runtime.ticks import window_ends
 
 F32 = NDArray[np.float32]
 I64 = NDArray[np.int64]
@@ -163,28 +166,24 @@ def fit_logit_lstm(lstm: LogitLSTM, train: Sequence[LogitSequence],
 
 
 def run_pluto(tcn: WindowModel, lstm: LogitLSTM | None, rec: Recording, window: int,
-              device_stride: int) -> tuple[I64, F32]:
-    """Held labels ``[N]`` (−1 before the first tick) and tick logits ``[S, 2]``.
+              device_stride: int) -> tuple[I64, I64, F32]:
+    """Held labels ``[N]``, tick ends ``[S]`` and tick logits ``[S, 2]``: the torch models
+    through the one :func:`pluto.runtime.ticks.run_pluto` (stillness before the first tick).
 
-    Every ``device_stride`` samples from the first full window: TCN → (LogitLSTM
-    step with carried state, if given) → argmax, held until the next tick.
     ``lstm=None`` gives the TCN alone at the device cadence.
     """
-    ends, logits = tcn_logits(tcn, rec, window, device_stride)
-    if lstm is not None:
+    def tcn_fn(x: F32) -> F32:
+        with torch.no_grad():
+            return tcn.last_logits(torch.from_numpy(x))[:, 0].numpy()
+
+    def lstm_fn(logits: F32) -> F32:
+        assert lstm is not None
         lstm.eval()
         with torch.no_grad():
-            out, _ = lstm(torch.from_numpy(logits)[None])
-        logits = out[0].numpy()
-    held = np.full(len(rec), -1, np.int64)
-    classes = logits.argmax(1)
-    bounds = np.append(ends, len(rec))
-    for k, cls in enumerate(classes):
-        held[bounds[k]:bounds[k + 1]] = cls
-    return held, logits
+            out, _ = lstm(torch.from_numpy(np.ascontiguousarray(logits))[None])
+        return out[0].numpy()
 
-
-def held_accuracy(held: I64, labels: NDArray[np.int8]) -> float:
-    """Accuracy over the samples that have a held label (from the first tick on)."""
-    sel = held >= 0
-    return float((held[sel] == labels[sel]).mean()) if sel.any() else float("nan")
+    tcn.eval()
+    held, ends, logits = ticks.run_pluto(tcn_fn, window, rec.accel_m_s2, device_stride,
+                                         None if lstm is None else lstm_fn)
+    return held.astype(np.int64), ends, logits

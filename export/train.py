@@ -243,10 +243,10 @@ def _evaluate(stages: dict[str, nn.Module], arch: str, splits: Splits, ws: Windo
         for name, second in (("tcn_10hz_held", None), ("pluto_10hz_held", lstm)):
             correct, n = 0.0, 0
             for rec in splits.test.recordings:
-                held, _ = stage2.run_pluto(model, second, rec, splits.window, device)
-                sel = held >= 0
-                correct += float((held[sel] == rec.motion[sel]).sum())
-                n += int(sel.sum())
+                held, ends, _ = stage2.run_pluto(model, second, rec, splits.window, device)
+                first = int(ends[0]) if len(ends) else len(held)
+                correct += float((held[first:] == rec.motion[first:]).sum())
+                n += len(held) - first
             final[f"{name}_test_accuracy"] = correct / n if n else float("nan")
     return final
 

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from pluto.recordings import dataset
 from pluto.recordings.md import imu_rate_hz
 from pluto.runtime.errors import ConfigError, RecordingFormatError
+from pluto.runtime.ticks import window_ends
 
 F32 = NDArray[np.float32]
 I64 = NDArray[np.int64]
@@ -137,17 +138,6 @@ def common_rate_hz(recordings: Sequence[Recording]) -> float:
     if rates[-1] > rates[0] * 1.01:
         raise ConfigError(f"IMU rates differ across subjects ({rates} Hz): expected one rate")
     return rates[len(rates) // 2]
-
-
-def window_ends(n: int, window: int, stride: int, start: int = 0, stop: int | None = None
-                ) -> I64:
-    """End indices ``i`` of full windows with ``start ≤ i < stop``, every ``stride`` samples.
-
-    The first end is ``max(start, window-1)``.
-    """
-    stop = n if stop is None else min(stop, n)
-    first = max(start, window - 1)
-    return np.arange(first, stop, stride, dtype=np.int64) if first < stop else np.zeros(0, np.int64)
 
 
 def windows_view(accel_m_s2: F32, window: int) -> F32:

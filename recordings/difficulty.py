@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.recordings import dataset
+from pluto.runtime import timebase
 
 F64 = NDArray[np.float64]
 
@@ -34,7 +35,7 @@ def _features(root: Path, split: str, window_s: float) -> tuple[F64, NDArray[np.
     for ref in dataset.discover(root / "md" / split if (root / "md").is_dir() else root / split):
         md = dataset.read_md_subject(ref.path)
         a = np.linalg.norm(md.inertial.values[:, :3], axis=1)
-        rate = 1.0 / float(np.median(np.diff(md.inertial.t_s)))
+        rate = timebase.rate_hz(md.inertial.t_s, f"{ref.path}/inertial.csv")
         xs.append(trailing_mean(a, max(1, round(window_s * rate))))
         ys.append(md.motion)
     return np.concatenate(xs), np.concatenate(ys)

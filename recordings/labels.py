@@ -21,6 +21,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from pluto.runtime import timebase
 from pluto.runtime.errors import ConfigError
 
 F64 = NDArray[np.float64]
@@ -53,7 +54,7 @@ def head_velocity(
     if m < 3:
         return np.zeros((m, 3))
     half = 0.5 * settings.smoothing_window_s
-    rate = 1.0 / float(np.median(np.diff(t)))
+    rate = timebase.rate_hz(t, "mocap timestamps")
     k = max(1, int(np.ceil(half * rate)))
     tp = np.concatenate([np.full(k, np.nan), t, np.full(k, np.nan)])
     pp = np.concatenate([np.full((k, 3), np.nan), p, np.full((k, 3), np.nan)])

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from pluto.recordings import dataset, labels
 from pluto.recordings.dataset import MdSubject, RawSubject, Stream
 from pluto.recordings.format import Problem, raise_if_errors
-from pluto.runtime import preprocessing, rotation
+from pluto.runtime import preprocessing, rotation, timebase
 from pluto.runtime.errors import RecordingFormatError
 
 F64 = NDArray[np.float64]
@@ -40,8 +40,8 @@ def up_axis(q_world_imu: F64, accel_m_s2: F64) -> tuple[tuple[float, float, floa
 
 
 def imu_rate_hz(t_s: F64) -> float:
-    """Nominal IMU rate: 1 / median sample interval, rounded to 0.1 Hz."""
-    return round(1.0 / float(np.median(np.diff(t_s))), 1)
+    """Nominal IMU rate (:func:`pluto.runtime.timebase.rate_hz`), rounded to 0.1 Hz."""
+    return round(timebase.rate_hz(t_s, "IMU timestamps"), 1)
 
 
 def md_from_raw(

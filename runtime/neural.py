@@ -147,6 +147,14 @@ class LogitLstmStep:
                                                     "c_in": self.c})
         return np.asarray(y, np.float32).reshape(-1)[:2]
 
+    def sequence(self, logits: F32) -> F32:
+        """TCN logits ``[S, 2]`` → smoothed ``[S, 2]``, stepped from a zero state (which it
+        leaves reset afterwards)."""
+        self.reset()
+        out = np.array([self.step(row) for row in np.asarray(logits, np.float32)], np.float32)
+        self.reset()
+        return out.reshape(len(logits), 2)
+
 
 @register("pluto")
 class PlutoDetector:

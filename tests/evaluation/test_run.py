@@ -8,15 +8,18 @@ from pathlib import Path
 import pytest
 
 from pluto.cli import main
-from pluto.evaluation import detectors, navigation
-from pluto.evaluation.run import evaluate, find_artifacts
+from pluto.evaluation import navigation
+from pluto.evaluation.artifacts import find_artifacts
+from pluto.evaluation.run import evaluate
 from pluto.runtime.errors import PlutoError
 
 
 def test_hold_is_causal() -> None:
     import numpy as np
 
-    y = detectors.hold(10, np.array([3, 6]), np.array([1, 0]))
+    from pluto.runtime.ticks import hold
+
+    y = hold(10, np.array([3, 6]), np.array([1, 0]))
     assert y.tolist() == [0, 0, 0, 1, 1, 1, 0, 0, 0, 0]
 
 
@@ -77,3 +80,59 @@ def test_report_folder_is_replaced_whole_and_foreign_folders_are_refused(
         evaluate(tmp_path / "empty", None, tmp_path / "new", navigation.StfSettings(sequences=2))
     assert not (tmp_path / "new").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def _copy_subject(src_root: Path, dst_root: Path, split: str, name: str, new_name: str,
+                  flavours: tuple[str, ...] = ("raw", "md")) -> None:
+    import shutil
+
+    for fl in flavours:
+        shutil.copytree(src_root / fl / split / name, dst_root / fl / "test" / new_name)
+
+
+def test_every_test_subject_is_scored_and_pooled(small_set: Path, tmp_path: Path) -> None:
+    import numpy as np
+
+    from pluto.evaluation import detectors, metrics
+    from pluto.recordings import dataset
+
+    root = tmp_path / "two"
+    train = sorted((small_set / "md" / "train").iterdir())[0].name
+    test = sorted((small_set / "md" / "test").iterdir())[0].name
+    _copy_subject(small_set, root, "test", test, "subject_a")
+    _copy_subject(small_set, root, "train", train, "subject_b")
+    r = evaluate(root, None, tmp_path / "rep", navigation.StfSettings(sequences=2))
+    assert r.subject == "test/subject_a, test/subject_b"
+    rows = {(x["subject"], x["detector"]): x for x in r.per_subject}
+    assert set(rows) == {("test/subject_a", "Otsu"), ("test/subject_b", "Otsu")}
+    # pooled classification = over the concatenated samples
+    ys, ts = [], []
+    for n in ("subject_a", "subject_b"):
+        md = dataset.read_md_subject(root / "md" / "test" / n)
+        ys.append(detectors.run_otsu(md.inertial.t_s, md.inertial.values[:, :3]))
+        ts.append(md.motion)
+    pooled = metrics.classification(np.concatenate(ts), np.concatenate(ys))
+    otsu = next(d for d in r.detectors if d.name == "Otsu")
+    assert otsu.classification.accuracy == pytest.approx(pooled.accuracy)
+    a = rows[("test/subject_a", "Otsu")]["accuracy"]
+    b = rows[("test/subject_b", "Otsu")]["accuracy"]
+    assert min(a, b) <= otsu.classification.accuracy <= max(a, b)
+    assert len(r.drift[0].per_segment_pct) == 4  # 2 segments from each subject
+    md_text = (tmp_path / "rep" / "report.md").read_text()
+    assert "Per test subject" in md_text and "`test/subject_b`" in md_text
+
+
+def test_test_only_and_md_only_sets_evaluate(small_set: Path, tmp_path: Path) -> None:
+    test = sorted((small_set / "md" / "test").iterdir())[0].name
+    only = tmp_path / "only"
+    _copy_subject(small_set, only, "test", test, test)
+    r = evaluate(only, None, tmp_path / "r1", navigation.StfSettings(sequences=2))
+    assert r.subject == f"test/{test}" and r.drift
+    md_only = tmp_path / "md_only"
+    _copy_subject(small_set, md_only, "test", test, test, flavours=("md",))
+    r = evaluate(md_only, None, tmp_path / "r2", navigation.StfSettings(sequences=2))
+    assert not r.drift and any("no navigation rows" in n for n in r.notes)
+    raw_only = tmp_path / "raw_only"
+    _copy_subject(small_set, raw_only, "test", test, test, flavours=("raw",))
+    with pytest.raises(PlutoError, match=r"no md-flavour test subjects .*found raw subjects"):
+        evaluate(raw_only, None, tmp_path / "r3")

@@ -144,7 +144,7 @@ def test_cli_export_of_a_pluto_run_prints_its_int8_summary(
 
 
 def test_eval_refuses_changed_or_unlisted_onnx_files(pluto_run: Path, tmp_path: Path) -> None:
-    from pluto.evaluation.run import find_artifacts
+    from pluto.evaluation.artifacts import find_artifacts
 
     out = tmp_path / "art"
     onnx_export.export_fp32(pluto_run, out)

@@ -10,6 +10,7 @@ import pytest
 from pluto.export import windows
 from pluto.recordings.synth.generate import write_dataset
 from pluto.recordings.synth.profile import SynthSettings
+from pluto.runtime import ticks
 from pluto.runtime.errors import ConfigError, RecordingFormatError
 
 
@@ -22,7 +23,7 @@ def _recording(n: int = 1000, rate_hz: float = 500.0) -> windows.Recording:
 
 def test_window_is_last_t_samples_and_label_is_last_sample() -> None:
     rec = _recording()
-    ends = windows.window_ends(len(rec), 100, 5)
+    ends = ticks.window_ends(len(rec), 100, 5)
     assert ends[0] == 99 and np.all(np.diff(ends) == 5) and ends[-1] < len(rec)
     ws = windows.WindowSet([rec], [ends], 100)
     idx = np.array([0, 7, len(ends) - 1])
