@@ -1,11 +1,12 @@
 """Per-sample cost of the firmware's 500 Hz path (issue 3, acceptance 4).
 
 Streams the test subject of the default set (≥ 100 000 samples; all of them)
-from power-on, one sample at a time, through :meth:`Ahrs.step` (the
+from power-on, one sample at a time, through the firmware composition's filter
+task (:meth:`pluto.runtime.firmware.Firmware.filter_step`: :meth:`Ahrs.step` (the
 device-stillness gate, calibration apply — the gyro bins the desk period
 calibrates, the session's accelerometer bin — the orientation filter with
 the 100 Hz field through a :class:`MagnetometerMonitor`: anomaly tests and
-collection) → :meth:`Preprocessor.step` → :meth:`NavigationFilter.predict`, and
+collection) → :meth:`Preprocessor.step` → Kalman predict and correct), and
 times every sample with ``perf_counter_ns`` (the timer's own cost, ~0.1 µs,
 is included). The calibration task's jobs are timed apart: feeding a still
 block (250 samples) to the temperature calibrator (:meth:`Ahrs.absorb_block`)
@@ -19,6 +20,7 @@ world acceleration, biquad, ``F P Fᵀ + G q Gᵀ`` per axis) run in the same
 process on the same samples. Goal: median ≤ 25 µs (≥ 80× real time).
 
     .venv/bin/python bench/firmware_path_speed.py [--data DIR] [--samples N]
+        [--detector int8|pluto|otsu] [--artifacts DIR]
 """
 
 from __future__ import annotations
@@ -33,43 +35,43 @@ import truth_common as tc
 
 from pluto.runtime import magcal
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
-from pluto.runtime.kalman import NavigationFilter
+from pluto.runtime.firmware import Firmware, FirmwareSettings, ImuSample
 from pluto.runtime.preprocessing import Preprocessor, highpass_coefficients
 
 F64 = tc.F64
 G = 9.80665
 
 
-def ours(sub: tc.Subject, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, Ahrs]:
-    """Per-sample ns of the runtime path from power-on; ns of each still-block absorption
-    and of each magnetometer fit (the calibration task's jobs, run between samples)."""
+def ours(sub: tc.Subject, n: int, detector: str, artifacts: Path | None
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Ahrs]:
+    """Per-sample ns of the firmware's filter task (:meth:`Firmware.filter_step`) from
+    power-on; ns of each detector job and of each calibration job (still-block absorption
+    and magnetometer fits), run between samples as their tasks would."""
     accel_t, _ = tc.accel_table(sub)
     ms = magcal.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
     ahrs = Ahrs(AhrsSettings(magnetometer=ms, learn_inline=False), accel_table=accel_t)
-    mon = ahrs.monitor
-    assert mon is not None
-    pre, nav = Preprocessor(), NavigationFilter()
-    temp, gyro, accel = (sub.temperature_c[:n].tolist(), sub.gyro_rad_s[:n].tolist(),
-                         sub.accel_m_s2[:n].tolist())
-    mag = [m if math.isfinite(m[0]) else None for m in sub.mag_ut[:n].tolist()]
-    dts = sub.dt_us[:n].tolist()
-    out, blocks, fits = np.empty(n, dtype=np.int64), [], []
+    fw = Firmware(FirmwareSettings(detector=detector), artifacts=artifacts, ahrs=ahrs)
+    mags = [m if math.isfinite(m[0]) else None for m in sub.mag_ut[:n].tolist()]
+    samples = [ImuSample(i, int(t), float(c), (g[0], g[1], g[2]), (a[0], a[1], a[2]),
+                         None if m is None else (m[0], m[1], m[2]))
+               for i, (t, c, g, a, m) in enumerate(zip(
+                   sub.t_us[:n].tolist(), sub.temperature_c[:n].tolist(),
+                   sub.gyro_rad_s[:n].tolist(), sub.accel_m_s2[:n].tolist(), mags, strict=True))]
+    out, dets, cals = np.empty(n, dtype=np.int64), [], []
     clock = time.perf_counter_ns
-    for i in range(n):
+    for i, s in enumerate(samples):
         t0 = clock()
-        q = ahrs.step(dts[i], temp[i], gyro[i], accel[i], mag[i])
-        lin = pre.step(q, ahrs.table.accel_m_s2)
-        nav.predict(lin, dts[i])
+        released = fw.filter_step(s)
         out[i] = clock() - t0
-        if ahrs.block_pending:  # the calibration task, outside the 500 Hz path
+        if released:
             t0 = clock()
-            ahrs.absorb_block()
-            blocks.append(clock() - t0)
-        if mon.fit_pending:
+            fw.detector_step()
+            dets.append(clock() - t0)
+        if fw.calibration_pending:  # the calibration task, outside the 500 Hz path
             t0 = clock()
-            mon.fit_now()
-            fits.append(clock() - t0)
-    return (out, np.asarray(blocks, dtype=np.int64), np.asarray(fits, dtype=np.int64), ahrs)
+            fw.calibration_step()
+            cals.append(clock() - t0)
+    return (out, np.asarray(dets, dtype=np.int64), np.asarray(cals, dtype=np.int64), fw.ahrs)
 
 
 def textbook(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
@@ -130,13 +132,20 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, default=None, help="dataset root (default: make one)")
     ap.add_argument("--samples", type=int, default=0, help="0: all of the test subject")
+    ap.add_argument("--detector", default="otsu",
+                    help="registry name: int8 (needs --artifacts), pluto, otsu (stepped in the "
+                         "filter task, so its cost lands there)")
+    ap.add_argument("--artifacts", type=Path, default=None, help="`pluto export` folder")
     args = ap.parse_args()
     root = tc.dataset_root(args.data)
     sub = tc.load_subject(root, tc.test_subject(root))
     n = len(sub.t_us) if args.samples <= 0 else min(args.samples, len(sub.t_us))
     if n < 100_000:
         print(f"warning: only {n} samples (< 100 000)")
-    a, blocks, fits, ahrs = ours(sub, n)
+    detector = args.detector
+    if detector in ("int8", "pluto") and args.artifacts is None:
+        ap.error(f"--detector {detector} needs --artifacts (a `pluto export` folder)")
+    a, dets, cals, ahrs = ours(sub, n, detector, args.artifacts)
     mon = ahrs.monitor
     identity = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
     cal = mon.calibration if mon is not None and mon.calibration is not None else identity
@@ -144,16 +153,18 @@ def main() -> None:
     med, p99 = float(np.median(a)) / 1e3, float(np.percentile(a, 99)) / 1e3
     bmed = float(np.median(base)) / 1e3
     print(f"samples: {n} ({sub.name}, 500 Hz)")
-    print("runtime path (stillness gate + calibration apply + orientation with mag + "
-          f"preprocessing + Kalman predict): median {med:.2f} µs/sample, p99 {p99:.2f} µs")
+    print(f"filter task, Firmware.filter_step with detector {detector!r} (stillness gate + "
+          "calibration apply + orientation with mag + preprocessing + Kalman predict/correct): "
+          f"median {med:.2f} µs/sample, p99 {p99:.2f} µs")
     print(f"real-time factor at 500 Hz: {2000.0 / med:.0f}×; max {a.max() / 1e3:.0f} µs")
-    if len(blocks):
-        print(f"calibration task: {len(blocks)} still blocks absorbed, median "
-              f"{np.median(blocks) / 1e3:.0f} µs each (250 samples)")
-    if len(fits) and mon is not None:
-        print(f"calibration task: {len(fits)} magnetometer fits ({mon.recalibrations} "
-              f"calibration(s), {mon.refinements} refinements, {mon.failed_fits} refused), "
-              f"median {np.median(fits) / 1e6:.1f} ms, max {fits.max() / 1e6:.1f} ms")
+    if len(dets):
+        print(f"detector task: {len(dets)} jobs, median {np.median(dets) / 1e3:.0f} µs, max "
+              f"{dets.max() / 1e3:.0f} µs")
+    if len(cals) and mon is not None:
+        print(f"calibration task: {len(cals)} jobs ({ahrs.table_updates} table updates, "
+              f"{mon.recalibrations} magnetometer calibration(s), {mon.refinements} refinements,"
+              f" {mon.failed_fits} refused), median {np.median(cals) / 1e3:.0f} µs, max "
+              f"{cals.max() / 1e6:.1f} ms")
     print(f"numpy-matrix textbook path: median {bmed:.2f} µs/sample; ours is "
           f"{bmed / med:.1f}× faster")
     print(f"{'MET   ' if med <= 25.0 else 'MISSED'} median ≤ 25 µs/sample (≥ 80× real time)")

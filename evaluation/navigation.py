@@ -170,8 +170,10 @@ def run_segment(
     still: NDArray[np.bool_] | None,
     failure: bool,
     settings: StfSettings = DEFAULT_STF_SETTINGS,
+    accel_m_s2: F64 | None = None,
 ) -> Track:
-    """One condition on one segment; ``still`` per IMU sample (``None``: plain KF)."""
+    """One condition on one segment; ``still`` per IMU sample (``None``: plain KF);
+    ``accel_m_s2`` ``[N, 3]`` replaces the md flavour's acceleration (the device path)."""
     t = truth.t_s
     a, b = np.searchsorted(t, [seg.start_s - LEAD_IN_S, seg.end_s])
     n = b - a
@@ -183,9 +185,8 @@ def run_segment(
         k &= ~((truth.frames_t_s >= seg.fail_start_s) & (truth.frames_t_s < seg.fail_end_s))
     vel[truth.frame_index[k] - a] = truth.velocity_m_s[k]
     valid[truth.frame_index[k] - a] = True
-    res = kalman.run_batch(
-        md.inertial.values[a:b, :3], dt_us, vel, valid, None if still is None else still[a:b]
-    )
+    accel = md.inertial.values[:, :3] if accel_m_s2 is None else accel_m_s2
+    res = kalman.run_batch(accel[a:b], dt_us, vel, valid, None if still is None else still[a:b])
     est = res.x_post[:, :, 0]
     s = int(np.searchsorted(t[a:b], seg.start_s))
     drift = relative_drift(
@@ -214,12 +215,14 @@ def experiment(
     truth: Truth,
     stills: dict[str, NDArray[np.bool_] | None],
     settings: StfSettings = DEFAULT_STF_SETTINGS,
+    accels: dict[str, F64] | None = None,
 ) -> tuple[list[Segment], list[DriftRow], dict[str, list[Track]]]:
     """Every condition on the same segments.
 
     ``stills`` maps a detector name (e.g. ``"Pluto"``, ``"Oracle"``) to per-sample
     stillness, ``None`` meaning the plain KF. Each runs with and without the
-    failure; the rows are named ``"<name>, STF"`` and ``"<name>, no STF"``.
+    failure; the rows are named ``"<name>, STF"`` and ``"<name>, no STF"``. ``accels``
+    maps a name to the acceleration it runs on instead of the md flavour's.
     """
     segs = draw_segments(truth, settings)
     rows: list[DriftRow] = []
@@ -227,7 +230,8 @@ def experiment(
     for name, still in stills.items():
         for failure in (False, True):
             key = f"{name}, {'STF' if failure else 'no STF'}"
-            tr = [run_segment(md, truth, s, still, failure, settings) for s in segs]
+            acc = (accels or {}).get(name)
+            tr = [run_segment(md, truth, s, still, failure, settings, acc) for s in segs]
             vals = np.array([x.mean_drift_pct for x in tr])
             rows.append(
                 DriftRow(

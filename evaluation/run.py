@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from pluto.evaluation import detectors, figures, metrics, navigation, paper
 from pluto.evaluation.artifacts import Artifacts, find_artifacts
+from pluto.evaluation.device_path import DevicePath, device_path
 from pluto.evaluation.report import Check, DetectorResult, Results, write
 from pluto.recordings import atomic, dataset
 from pluto.runtime import timebase
@@ -206,12 +207,27 @@ def _pool_drift(rows_per_subject: list[list[navigation.DriftRow]]) -> list[navig
     return out
 
 
+def _device_path(raw: dataset.RawSubject, md: dataset.MdSubject, art: Artifacts
+                 ) -> DevicePath:
+    """The firmware's view (:mod:`pluto.evaluation.device_path`) with Pluto when the payload
+    and the logit LSTM were exported together, else the int8 TCN, else Otsu."""
+    folder = art.payload
+    if folder is not None and (folder / "logit_lstm_step.onnx").is_file():
+        detector = "pluto"
+    elif folder is not None:
+        detector = "int8"
+    else:
+        detector = "otsu"
+    return device_path(raw, md, detector, folder)
+
+
 def _evaluate_into(
     out: Path,
     data_root: Path,
     artifacts: Path | None,
     stf: navigation.StfSettings,
     real_data: Path | None,
+    device: bool = True,
 ) -> Results:
     subjects = test_subjects(Path(data_root))
     art = find_artifacts(artifacts)
@@ -243,8 +259,25 @@ def _evaluate_into(
         if pluto_key is not None:
             stills["Pluto"] = labels[pluto_key][0] == 0
         stills["Oracle"] = md.motion == 0
+        accels = {}
+        dp = None
+        if device:
+            try:
+                dp = _device_path(raw, md, art)
+            except PlutoError as exc:
+                notes.append(f"{name}: no device-path rows ({exc}).")
+            if dp is not None:
+                stills["KF device path"] = None
+                stills[f"{dp.detector.capitalize()} device path"] = dp.still
+                accels = {"KF device path": dp.accel_m_s2,
+                          f"{dp.detector.capitalize()} device path": dp.accel_m_s2}
+                notes.append(
+                    f"{name}, device path: the firmware on the raw recording from power-on "
+                    f"(its calibration, orientation, preprocessing; detector `{dp.detector}` "
+                    "with its one-period hand-off), world frame aligned to the mocap frame by "
+                    f"one fixed rotation (median residual {dp.frame_spread_deg:.2f}°).")
         truth = navigation.ground_truth(raw, md)
-        segs, drift, tracks = navigation.experiment(md, truth, stills, stf)
+        segs, drift, tracks = navigation.experiment(md, truth, stills, stf, accels)
         drift_parts.append(drift)
         if nav_subject is None:
             nav_subject = (md, name, segs, tracks, labels)

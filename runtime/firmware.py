@@ -99,6 +99,10 @@ class FirmwareSettings:
 
     def __post_init__(self) -> None:
         device_stride(self.rate_hz, self.device_hz)  # raises ConfigError if it does not divide
+        if abs(self.preprocess.sample_rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
+            raise ConfigError(f"FirmwareSettings: preprocess.sample_rate_hz "
+                              f"{self.preprocess.sample_rate_hz} differs from rate_hz "
+                              f"{self.rate_hz}; the high-pass is designed for the IMU rate")
         if not isinstance(self.detector, str) or not self.detector:
             raise ConfigError(f"FirmwareSettings.detector={self.detector!r}: expected a name")
 
@@ -166,6 +170,7 @@ class Firmware:
         self._velocities: deque[tuple[int, Vec3]] = deque()
         self.detector_state = STILLNESS
         self.linear_accel_world_m_s2: Vec3 = (0.0, 0.0, 0.0)
+        self.q_world_imu: Sequence[float] = (1.0, 0.0, 0.0, 0.0)
         self.released_at: int | None = None
         self.jobs = {"samples": 0, "windows": 0, "blocks": 0, "mag_fits": 0,
                      "table_writes": 0, "velocity_updates": 0, "zero_updates": 0}
@@ -191,6 +196,7 @@ class Firmware:
         dt_us = 1_000_000 // self.settings.rate_hz if last is None else t - last
         self._last_t_us = t
         q = self.ahrs.step(dt_us, s.temperature_c, s.gyro_rad_s, s.accel_m_s2, s.mag_ut)
+        self.q_world_imu = q
         lin = self.preprocessor.step(q, self.ahrs.table.accel_m_s2)
         a0, a1, a2 = float(lin[0]), float(lin[1]), float(lin[2])
         self.linear_accel_world_m_s2 = (a0, a1, a2)
@@ -271,7 +277,8 @@ class Firmware:
 class FirmwareTrace:
     """Per-sample outputs of a run: ``seq``/``t_us`` ``[N]``, ``detector_state`` ``[N]``
     (int8, the state the filter applied), ``position_world_m``/``velocity_world_m_s``
-    ``[N, 3]``, ``linear_accel_world_m_s2`` ``[N, 3]``; ``verdicts`` ``[(seq of the release,
+    ``[N, 3]``, ``linear_accel_world_m_s2`` ``[N, 3]``, ``q_world_imu`` ``[N, 4]`` (the
+    firmware's own orientation, ``[w, x, y, z]``); ``verdicts`` ``[(seq of the release,
     verdict)]``; ``table_writes`` ``[(seq, image)]``; ``jobs`` the work counts."""
 
     seq: NDArray[np.int64]
@@ -280,6 +287,7 @@ class FirmwareTrace:
     position_world_m: F64
     velocity_world_m_s: F64
     linear_accel_world_m_s2: F64
+    q_world_imu: F64
     verdicts: list[tuple[int, int]]
     table_writes: list[tuple[int, bytes]]
     jobs: dict[str, int]
@@ -296,6 +304,7 @@ class TraceRecorder:
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
         self.lin = np.zeros((n, 3))
+        self.q = np.zeros((n, 4))
         self.verdicts: list[tuple[int, int]] = []
         self.table_writes: list[tuple[int, bytes]] = []
 
@@ -306,13 +315,14 @@ class TraceRecorder:
         self.pos[i] = fw.navigation.position_world_m
         self.vel[i] = fw.navigation.velocity_world_m_s
         self.lin[i] = fw.linear_accel_world_m_s2
+        self.q[i] = fw.q_world_imu
         self.n = i + 1
 
     def finish(self, fw: Firmware) -> FirmwareTrace:
         n = self.n
         return FirmwareTrace(self.seq[:n].copy(), self.t_us[:n].copy(), self.state[:n].copy(),
                              self.pos[:n].copy(), self.vel[:n].copy(), self.lin[:n].copy(),
-                             self.verdicts, self.table_writes, dict(fw.jobs))
+                             self.q[:n].copy(), self.verdicts, self.table_writes, dict(fw.jobs))
 
 
 def run_offline(fw: Firmware, samples: Sequence[ImuSample],
