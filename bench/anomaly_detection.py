@@ -39,7 +39,7 @@ import numpy as np
 import truth_common as tc
 
 from pluto.runtime.ahrs import AhrsSettings
-from pluto.runtime.magcal import MagCalSettings
+from pluto.runtime.magmodel import MagCalSettings
 
 THRESHOLD_UT = 5.0
 EDGES = (0, 2, 3, 4, 5, 7, 10, 20, 100)

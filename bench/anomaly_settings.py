@@ -34,7 +34,7 @@ import numpy as np
 import truth_common as tc
 
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
-from pluto.runtime.magcal import MagCalSettings
+from pluto.runtime.magmodel import MagCalSettings
 
 F64 = tc.F64
 THRESHOLD_UT = 5.0

@@ -37,7 +37,8 @@ import numpy as np
 import truth_common as tc
 
 from pluto.recordings.synth.profile import ACTIVITIES
-from pluto.runtime.calibration import BiasTable, TemperatureCalibrator
+from pluto.runtime.bias_table import BiasTable
+from pluto.runtime.ici_calibrator import TemperatureCalibrator
 from pluto.runtime.orientation import OrientationFilter
 from pluto.runtime.stationary import StillnessGate
 

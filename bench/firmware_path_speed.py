@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import truth_common as tc
 
-from pluto.runtime import magcal
+from pluto.runtime import magmodel
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
 from pluto.runtime.kalman import NavigationFilter
 from pluto.runtime.preprocessing import Preprocessor, highpass_coefficients
@@ -44,7 +44,7 @@ def ours(sub: tc.Subject, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, A
     """Per-sample ns of the runtime path from power-on; ns of each still-block absorption
     and of each magnetometer fit (the calibration task's jobs, run between samples)."""
     accel_t, _ = tc.accel_table(sub)
-    ms = magcal.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
+    ms = magmodel.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
     ahrs = Ahrs(AhrsSettings(magnetometer=ms, learn_inline=False), accel_table=accel_t)
     mon = ahrs.monitor
     assert mon is not None
@@ -72,7 +72,7 @@ def ours(sub: tc.Subject, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, A
     return (out, np.asarray(blocks, dtype=np.int64), np.asarray(fits, dtype=np.int64), ahrs)
 
 
-def textbook(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
+def textbook(sub: tc.Subject, n: int, cal: magmodel.MagCalibration) -> np.ndarray:
     """Per-sample ns of the same path written with small numpy arrays and ``@``."""
     bias_g, bias_a = np.full(3, 0.03), np.full(3, 0.3)
     m_g = m_a = np.eye(3)
@@ -138,7 +138,7 @@ def main() -> None:
         print(f"warning: only {n} samples (< 100 000)")
     a, blocks, fits, ahrs = ours(sub, n)
     mon = ahrs.monitor
-    identity = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
+    identity = magmodel.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
     cal = mon.calibration if mon is not None and mon.calibration is not None else identity
     base = textbook(sub, n, cal)
     med, p99 = float(np.median(a)) / 1e3, float(np.percentile(a, 99)) / 1e3

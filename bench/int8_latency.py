@@ -60,7 +60,8 @@ def main() -> None:
 
     from pluto.export import onnx_export, runs
     from pluto.export.payload import build_payload, write_bundle
-    from pluto.export.quantize import QuantizeSettings, quantize_int8
+    from pluto.export.quantize import quantize_int8
+    from pluto.export.quantize_settings import QuantizeSettings
     from pluto.export.report import compare_with_ort, model_report, parity, write_report
     from pluto.export.train import train
     from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends

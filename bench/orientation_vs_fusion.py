@@ -53,7 +53,7 @@ import numpy as np
 import truth_common as tc
 
 from pluto.runtime.ahrs import AhrsSettings
-from pluto.runtime.magcal import MagCalSettings
+from pluto.runtime.magmodel import MagCalSettings
 from pluto.runtime.preprocessing import STANDARD_GRAVITY_M_S2
 
 F64 = tc.F64

@@ -37,7 +37,8 @@ from pluto.recordings.synth.profile import SynthSettings
 from pluto.recordings.synth.sensors import FACTORY_FIELD_UT
 from pluto.runtime import accelcal, rotation
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
-from pluto.runtime.calibration import DEFAULT_CALIBRATION_SETTINGS, SensorTable
+from pluto.runtime.bias_table import SensorTable
+from pluto.runtime.calibration_settings import DEFAULT_CALIBRATION_SETTINGS
 from pluto.runtime.magfit import fit_factory_soft_iron
 
 F64 = NDArray[np.float64]

@@ -13,7 +13,7 @@ by :func:`pluto.export.quantize.quantize_int8`) and turns it into a
 
 Each layer records whether onnxruntime's float32 requantisation provably equals
 the payload's integers (``ort_exact``: M with ≤ 16 fractional bits, accumulator
-bound < 2^24, exact add ratios) — true after :func:`~pluto.export.quantize.align_scales`.
+bound < 2^24, exact add ratios) — true after :func:`~pluto.export.scale_alignment.align_scales`.
 
 :func:`write_bundle` writes ``<stem>.bin`` (the binary), ``<stem>.h`` (the
 same network as C arrays and a layer table) and ``manifest.json`` with tool
@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from pluto.export.quantize import QdqGraph, add_grid_bits
+from pluto.export.qdq_graph import QdqGraph
+from pluto.export.scale_alignment import add_grid_bits
 from pluto.recordings.atomic import write_bytes
 from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ModelArtifactError

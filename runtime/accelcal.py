@@ -15,7 +15,7 @@ that component does not tilt anything; across it the fit gives the bias to
 :func:`quiet_blocks` reduces a stream to the means of its quiet blocks;
 :func:`fit_accel_bias` fits the sphere (a calibration-task job, like the
 magnetometer fit, not per sample). A temperature-indexed table is still the
-place for the result (:mod:`pluto.runtime.calibration`).
+place for the result (:mod:`pluto.runtime.bias_table`).
 """
 
 from __future__ import annotations

@@ -5,13 +5,13 @@ sample (DESIGN.md §2):
 
 1. :class:`~pluto.runtime.stationary.StillnessGate` judges the raw sample's
    0.5 s block; every sample of a still block goes to the
-   :class:`~pluto.runtime.calibration.TemperatureCalibrator` (``learn``
+   :class:`~pluto.runtime.ici_calibrator.TemperatureCalibrator` (``learn``
    on). Its *gyro* bins are the table applied below; its accelerometer bins
    (only the bias along the resting headset's gravity is observable) stay
    private: the applied accelerometer bins are given (e.g. from
    :func:`~pluto.runtime.accelcal.fit_accel_bias`, which sees the bias
    across gravity too).
-2. :meth:`~pluto.runtime.calibration.BiasTable.apply` calibrates the sample
+2. :meth:`~pluto.runtime.bias_table.BiasTable.apply` calibrates the sample
    by its temperature (interpolated between calibrated bins, extrapolated
    outside them by the table's policy).
 3. :class:`~pluto.runtime.orientation.OrientationFilter` (with a
@@ -32,19 +32,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from pluto.runtime.calibration import (
-    DEFAULT_CALIBRATION_SETTINGS,
-    BiasTable,
-    CalibrationSettings,
-    SensorTable,
-    TemperatureCalibrator,
-)
-from pluto.runtime.magcal import (
-    DEFAULT_MAGCAL_SETTINGS,
-    MagCalibration,
-    MagCalSettings,
-    MagnetometerMonitor,
-)
+from pluto.runtime.bias_table import BiasTable, SensorTable
+from pluto.runtime.calibration_settings import DEFAULT_CALIBRATION_SETTINGS, CalibrationSettings
+from pluto.runtime.ici_calibrator import TemperatureCalibrator
+from pluto.runtime.magcal import MagnetometerMonitor
+from pluto.runtime.magmodel import DEFAULT_MAGCAL_SETTINGS, MagCalibration, MagCalSettings
 from pluto.runtime.orientation import (
     DEFAULT_ORIENTATION_SETTINGS,
     OrientationFilter,

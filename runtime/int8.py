@@ -18,7 +18,7 @@ Fixed-point arithmetic (gemmlowp/TFLM vocabulary):
 Why ``"rne"``: onnxruntime's integer kernels (MLAS ``QLinearConv``, ``QGemm``,
 ``QLinearAdd``) requantise in float32 — ``float(acc) · scale`` rounded to
 nearest even. When the scales are legalised by
-:func:`pluto.export.quantize.align_scales` (every conv/dense M on a 2^-16
+:func:`pluto.export.scale_alignment.align_scales` (every conv/dense M on a 2^-16
 grid, every add ratio on a 2^-K grid, accumulators < 2^24) each float32
 operation ORT performs is exact, so ORT computes exactly round_half_even(acc·M)
 — which ``"rne"`` computes with integers only. The other two modes disagree

@@ -1,12 +1,13 @@
-"""Magnetometer hard/soft-iron calibration and magnetic-anomaly detection.
+"""Magnetometer monitor: per-sample calibration, anomaly flag and recalibration.
 
-Owns the per-sample monitor (:class:`MagnetometerMonitor`) that calibrates
-each reading, flags anomalies (the orientation filter suspends yaw correction
-on them), keeps the reference field and recalibrates when an anomaly
-persists. The fits it uses (:func:`fit_hard_iron_attitude`,
-:func:`fit_ellipsoid`, :func:`fit_hard_iron`), the calibration record
-(:class:`MagCalibration`) and the settings live in :mod:`pluto.runtime.magfit`
-and are re-exported here.
+Owns :class:`MagnetometerMonitor`, which calibrates each reading, flags
+anomalies (the orientation filter suspends yaw correction on them), keeps the
+reference field and recalibrates when an anomaly persists. The settings and
+the calibration record are in :mod:`pluto.runtime.magmodel`, the fits it
+calls (:func:`~pluto.runtime.magfit.fit_hard_iron_attitude`,
+:func:`~pluto.runtime.magfit.fit_ellipsoid`,
+:func:`~pluto.runtime.magfit.fit_hard_iron`) in :mod:`pluto.runtime.magfit`;
+import them from there (this module re-exports nothing).
 
 *Model* (Ozyagcilar 2012, AN4246): ``raw = W · B_imu + V`` with hard iron
 ``V`` and a symmetric soft-iron matrix ``W``; the calibrated field is
@@ -37,9 +38,8 @@ sample and clears after ``anomaly_clear_us`` of good ones.
 ``buffer_samples`` every ``collect_interval_us`` if it moved by at least
 ``collect_min_step_ut`` since the last (a headset on a desk adds one sample,
 not thousands), and, calibrated, only while not flagged: a refinement fitted
-on the anomalies would fold them into the model (on the default synthetic
-test subject, with the 200 ms hold then in use, that cost 0.8 points of
-false flags and 30 °/h of yaw drift). While recalibrating, every reading
+on the anomalies would fold them into the model (bench/RESULTS.md, "Anomaly
+detection", has what it cost). While recalibrating, every reading
 goes in. Without a calibration (from power-on) and, once an anomaly has
 lasted ``recalibrate_after_us``, while recalibrating, a fit is tried every
 ``retry_interval_us`` from ``fit_samples`` on (refusals counted in
@@ -67,25 +67,18 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from pluto.runtime.magfit import (
+from pluto.runtime.magfit import fit_ellipsoid, fit_hard_iron, fit_hard_iron_attitude
+from pluto.runtime.magmodel import (
     DEFAULT_MAGCAL_SETTINGS,
     MagCalibration,
     MagCalibrationError,
     MagCalSettings,
-    dip_angles_rad,
-    fit_ellipsoid,
-    fit_factory_soft_iron,
-    fit_hard_iron,
-    fit_hard_iron_attitude,
 )
 from pluto.runtime.rotation import rotate_xyz
 
 F64 = NDArray[np.float64]
-__all__ = [
-    "DEFAULT_MAGCAL_SETTINGS", "MagCalSettings", "MagCalibration", "MagCalibrationError",
-    "MagnetometerMonitor", "dip_angles_rad", "fit_ellipsoid", "fit_factory_soft_iron",
-    "fit_hard_iron", "fit_hard_iron_attitude",
-]
+__all__ = ["MagnetometerMonitor"]
+
 
 class MagnetometerMonitor:
     """Per-sample calibration, anomaly flag and recalibration (module docstring).
@@ -303,8 +296,8 @@ class MagnetometerMonitor:
         iron, field strength, dip and reference vector in place
         (``refinements``; flags and ``epoch`` stay). The reference's *heading*
         is refitted from attitudes whose yaw was corrected toward it, so it
-        can wander a little from refinement to refinement (on the default
-        synthetic set keeping it fixed helped one subject and hurt another).
+        can wander a little from refinement to refinement (keeping it fixed
+        was tried on the synthetic set, bench/RESULTS.md).
         Refusals count in ``failed_fits``.
         """
         self._since_fit_us = 0

@@ -23,7 +23,7 @@ at 500 Hz) and calls a block still when all of:
 of a still block; the block's samples are then in ``block_temperature_c``,
 ``block_gyro_rad_s`` and ``block_accel_m_s2`` (lists allocated once, valid
 until the next call) for the caller to pass to
-:meth:`~pluto.runtime.calibration.TemperatureCalibrator.accumulate`.
+:meth:`~pluto.runtime.ici_calibrator.TemperatureCalibrator.accumulate`.
 
 *Bad input*: a sample with a NaN/inf in gyro or accel spoils its block (the
 block is not still, ``nonfinite_count``); ``dt_us <= 0`` (duplicate or

@@ -14,13 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pluto.export.int8_calibration import calibration_reader
 from pluto.export.payload import REQUANT_EXACT_BITS, PayloadBuild, build_payload
-from pluto.export.quantize import (
-    QuantizeResult,
-    QuantizeSettings,
-    calibration_reader,
-    quantize_int8,
-)
+from pluto.export.quantize import QuantizeResult, quantize_int8
+from pluto.export.quantize_settings import QuantizeSettings
 from pluto.export.report import compare_with_ort, ort_logits, parity
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.int8 import Int8Interpreter
@@ -152,7 +149,7 @@ def test_calibration_reader_batches_and_limits(tiny: Tiny) -> None:
 def test_grid_search_walks_past_a_run_of_unreachable_points() -> None:
     """A trained TCN's conv (s_x, s_y below) needed its ratio 0.00283 moved 20 grid
     points up: float32(s_x·s) skips values, so the first 20 are unreachable."""
-    from pluto.export.quantize import _on_grid
+    from pluto.export.scale_alignment import _on_grid
 
     s_x, s_y = np.float32(0.01889941655099392), np.float32(0.024992462247610092)
     value = 0.0028304438332433183

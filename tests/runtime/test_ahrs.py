@@ -8,7 +8,8 @@ import numpy as np
 
 from pluto.runtime import rotation
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
-from pluto.runtime.calibration import DEFAULT_CALIBRATION_SETTINGS, SensorTable
+from pluto.runtime.bias_table import SensorTable
+from pluto.runtime.calibration_settings import DEFAULT_CALIBRATION_SETTINGS
 
 G = 9.80665
 UP = np.array([0.0, 0.0, 1.0])

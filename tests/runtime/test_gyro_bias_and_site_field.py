@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pluto.runtime import magcal, orientation, rotation
+from pluto.runtime import magcal, magfit, magmodel, orientation, rotation
 from pluto.runtime.errors import ConfigError
 
 G = orientation.STANDARD_GRAVITY_M_S2
@@ -65,16 +65,16 @@ def test_known_field_strength_pins_the_hard_iron_on_a_cap() -> None:
     field = rotation.rotate_inverse(q, B_WORLD_UT) + 0.3 * rng.standard_normal((n, 3))
     hard = np.array([20.0, -30.0, 8.0])
     raw = field + hard
-    settings = magcal.MagCalSettings(reference_field_ut=52.0)
-    pinned = magcal.fit_hard_iron(raw, np.eye(3), None, settings)
+    settings = magmodel.MagCalSettings(reference_field_ut=52.0)
+    pinned = magfit.fit_hard_iron(raw, np.eye(3), None, settings)
     assert np.abs(np.array(pinned.hard_iron_ut) - hard).max() < 0.3
     assert pinned.field_ut == 52.0
     with pytest.raises(ConfigError):
-        magcal.MagCalSettings(reference_field_ut=5.0)
+        magmodel.MagCalSettings(reference_field_ut=5.0)
 
 
 def test_monitor_counts_non_finite_field_and_treats_bad_dt_as_zero() -> None:
-    cal = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0,
+    cal = magmodel.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0,
                                 math.radians(72.0))
     mon = magcal.MagnetometerMonitor(calibration=cal)
     up = (1.0, 0.0, 0.0, 0.0)  # level: the IMU's z is up

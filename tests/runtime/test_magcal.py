@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pluto.runtime import magcal, rotation
+from pluto.runtime import magcal, magfit, magmodel, rotation
 from pluto.runtime.errors import PlutoError
 
 FIELD_UT = 52.0
@@ -35,7 +35,7 @@ def test_fit_recovers_hard_and_soft_iron() -> None:
     rng = np.random.default_rng(10)
     d = rng.standard_normal((300, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    cal = magcal.fit_ellipsoid(raw_field(FIELD_UT * d, rng, noise_ut=0.5))
+    cal = magfit.fit_ellipsoid(raw_field(FIELD_UT * d, rng, noise_ut=0.5))
     assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
     assert np.allclose(np.asarray(cal.soft_iron).reshape(3, 3), np.linalg.inv(SOFT_IRON), atol=0.02)
     assert abs(cal.field_ut - FIELD_UT) < 0.5
@@ -54,7 +54,7 @@ def test_full_fit_gives_the_dip_reference() -> None:
     q = calibration_dance(300, rng)
     b_imu = rotation.rotate_inverse(q, B_WORLD_UT)
     up_imu = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
-    cal = magcal.fit_ellipsoid(raw_field(b_imu, rng), up_imu)
+    cal = magfit.fit_ellipsoid(raw_field(b_imu, rng), up_imu)
     assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
     assert cal.dip_rad is not None and abs(cal.dip_rad - DIP_RAD) < math.radians(1.0)
     calibrated = cal.apply(raw_field(b_imu, rng))
@@ -67,9 +67,9 @@ def test_head_motion_cap_is_refused_by_the_full_fit_but_not_the_hard_iron_refit(
     b_imu = rotation.rotate_inverse(q, B_WORLD_UT)
     up_imu = rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0]))
     raw = raw_field(b_imu, rng)
-    with pytest.raises(magcal.MagCalibrationError, match="ill-conditioned"):
-        magcal.fit_ellipsoid(raw, up_imu)
-    cal = magcal.fit_hard_iron(raw, np.linalg.inv(SOFT_IRON), up_imu)
+    with pytest.raises(magmodel.MagCalibrationError, match="ill-conditioned"):
+        magfit.fit_ellipsoid(raw, up_imu)
+    cal = magfit.fit_hard_iron(raw, np.linalg.inv(SOFT_IRON), up_imu)
     assert np.all(np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT) < 1.0)
     assert abs(cal.field_ut - FIELD_UT) < 0.5
     assert cal.dip_rad is not None and abs(cal.dip_rad - DIP_RAD) < math.radians(1.0)
@@ -77,25 +77,25 @@ def test_head_motion_cap_is_refused_by_the_full_fit_but_not_the_hard_iron_refit(
 
 def test_degenerate_inputs_are_refused() -> None:
     rng = np.random.default_rng(18)
-    with pytest.raises(magcal.MagCalibrationError, match="expected"):
-        magcal.fit_ellipsoid(rng.standard_normal((20, 3)) * 50.0)
+    with pytest.raises(magmodel.MagCalibrationError, match="expected"):
+        magfit.fit_ellipsoid(rng.standard_normal((20, 3)) * 50.0)
     # yaw-only turns of a level headset: the samples lie on a circle (a plane)
     psi = np.linspace(0.0, 2.0 * np.pi, 200)
     q = rotation.from_euler_zyx(psi, 0.0 * psi, 0.0 * psi)
     planar = raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng, noise_ut=0.1)
-    with pytest.raises(magcal.MagCalibrationError, match="planar"):
-        magcal.fit_ellipsoid(planar)
-    with pytest.raises(magcal.MagCalibrationError, match="NaN"):
+    with pytest.raises(magmodel.MagCalibrationError, match="planar"):
+        magfit.fit_ellipsoid(planar)
+    with pytest.raises(magmodel.MagCalibrationError, match="NaN"):
         bad = raw_field(FIELD_UT * rng.standard_normal((100, 3)), rng)
         bad[3, 1] = np.nan
-        magcal.fit_ellipsoid(bad)
-    assert issubclass(magcal.MagCalibrationError, PlutoError)
+        magfit.fit_ellipsoid(bad)
+    assert issubclass(magmodel.MagCalibrationError, PlutoError)
 
 
-def reference_calibration() -> magcal.MagCalibration:
+def reference_calibration() -> magmodel.MagCalibration:
     rng = np.random.default_rng(13)
     q = calibration_dance(300, rng)
-    return magcal.fit_ellipsoid(
+    return magfit.fit_ellipsoid(
         raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng),
         rotation.rotate_inverse(q, np.array([0.0, 0.0, 1.0])),
     )
@@ -145,7 +145,7 @@ def test_magnitude_check_works_without_an_up_direction() -> None:
     assert all(flags) and monitor.field_error_ut > 6.0
 
 
-FAST = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
+FAST = magmodel.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
                        collect_min_step_ut=0.5)  # 8 s collections
 
 
@@ -190,16 +190,16 @@ def test_transient_anomaly_does_not_recalibrate_and_planar_collection_retries() 
 
 def test_settings_are_validated() -> None:
     with pytest.raises(PlutoError):
-        magcal.MagCalSettings(min_samples=5)
+        magmodel.MagCalSettings(min_samples=5)
     with pytest.raises(PlutoError):
-        magcal.MagCalSettings(recalibrate_after_us=0)
+        magmodel.MagCalSettings(recalibrate_after_us=0)
 
 
 def test_attitude_aided_fit_recovers_hard_iron_and_the_world_field_on_a_cap() -> None:
     rng = np.random.default_rng(19)
     q = head_motion(60.0)[::10]  # looking around: a cap of field directions
     raw = raw_field(rotation.rotate_inverse(q, B_WORLD_UT), rng)
-    cal = magcal.fit_hard_iron_attitude(raw, q, np.linalg.inv(SOFT_IRON))
+    cal = magfit.fit_hard_iron_attitude(raw, q, np.linalg.inv(SOFT_IRON))
     assert np.abs(np.asarray(cal.hard_iron_ut) - HARD_IRON_UT).max() < 0.3
     assert cal.field_world_ut is not None
     assert np.abs(np.asarray(cal.field_world_ut) - B_WORLD_UT).max() < 0.3
@@ -208,16 +208,16 @@ def test_attitude_aided_fit_recovers_hard_iron_and_the_world_field_on_a_cap() ->
     # a stretch of disturbed samples drops out of the fit (robust weights)
     disturbed = raw.copy()
     disturbed[100:160] += [0.0, 15.0, 0.0]
-    robust = magcal.fit_hard_iron_attitude(disturbed, q, np.linalg.inv(SOFT_IRON))
+    robust = magfit.fit_hard_iron_attitude(disturbed, q, np.linalg.inv(SOFT_IRON))
     assert np.abs(np.asarray(robust.hard_iron_ut) - HARD_IRON_UT).max() < 0.5
-    with pytest.raises(magcal.MagCalibrationError, match="attitudes too alike"):
-        magcal.fit_hard_iron_attitude(raw, np.tile(q[0], (len(q), 1)))  # held still
-    with pytest.raises(magcal.MagCalibrationError, match="expected"):
-        magcal.fit_hard_iron_attitude(raw, q[:-1])
+    with pytest.raises(magmodel.MagCalibrationError, match="attitudes too alike"):
+        magfit.fit_hard_iron_attitude(raw, np.tile(q[0], (len(q), 1)))  # held still
+    with pytest.raises(magmodel.MagCalibrationError, match="expected"):
+        magfit.fit_hard_iron_attitude(raw, q[:-1])
 
 
-def vector_calibration() -> magcal.MagCalibration:
-    return magcal.MagCalibration(tuple(HARD_IRON_UT.tolist()),  # type: ignore[arg-type]
+def vector_calibration() -> magmodel.MagCalibration:
+    return magmodel.MagCalibration(tuple(HARD_IRON_UT.tolist()),  # type: ignore[arg-type]
                                  tuple(np.linalg.inv(SOFT_IRON).ravel().tolist()),  # type: ignore[arg-type]
                                  FIELD_UT, DIP_RAD, 0.0, tuple(B_WORLD_UT.tolist()))  # type: ignore[arg-type]
 
@@ -242,7 +242,7 @@ def test_vector_test_catches_a_heading_only_disturbance() -> None:
 
 
 def test_refinement_improves_a_first_calibration_in_place() -> None:
-    settings = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
+    settings = magmodel.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
                                      fit_samples=400, refine_interval_us=5_000_000,
                                      collect_min_step_ut=0.5, reference_field_ut=FIELD_UT)
     hard = HARD_IRON_UT + np.array([2.0, -2.0, 1.0])  # 3 µT off
@@ -261,7 +261,7 @@ def test_refinement_improves_a_first_calibration_in_place() -> None:
 
 
 def test_factory_soft_iron_is_used_by_the_first_fit_and_validated() -> None:
-    base = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
+    base = magmodel.MagCalSettings(collect_interval_us=20_000, buffer_samples=400, fit_samples=400,
                                  collect_min_step_ut=0.5, reference_field_ut=FIELD_UT,
                                  refine_interval_us=0)
     correction = tuple(np.linalg.inv(SOFT_IRON).ravel().tolist())
@@ -280,7 +280,7 @@ def test_factory_soft_iron_is_used_by_the_first_fit_and_validated() -> None:
     assert runs["factory"].residual_ut < runs["identity"].residual_ut
     for bad in ((1.0,) * 8, (0.0,) * 9, (math.nan,) + (1.0,) * 8):
         with pytest.raises(PlutoError, match="factory_soft_iron"):
-            magcal.MagCalSettings(factory_soft_iron=bad)
+            magmodel.MagCalSettings(factory_soft_iron=bad)
 
 
 def test_factory_soft_iron_from_a_tumble() -> None:
@@ -289,20 +289,20 @@ def test_factory_soft_iron_from_a_tumble() -> None:
     b_imu = rotation.rotate_inverse(calibration_dance(3000, rng), 49.0 * np.array([0.4, 0.0, -0.9])
                                     / math.hypot(0.4, 0.9))
     tumble = gain * raw_field(b_imu, rng) + (1.0 - gain) * HARD_IRON_UT
-    scaled = np.reshape(magcal.fit_factory_soft_iron(tumble, 49.0), (3, 3))
+    scaled = np.reshape(magfit.fit_factory_soft_iron(tumble, 49.0), (3, 3))
     assert np.allclose(scaled, np.linalg.inv(gain * SOFT_IRON), atol=0.005)
-    unit = np.reshape(magcal.fit_factory_soft_iron(tumble), (3, 3))
+    unit = np.reshape(magfit.fit_factory_soft_iron(tumble), (3, 3))
     assert np.linalg.det(unit) == pytest.approx(1.0, abs=1e-9)
     assert np.allclose(unit, np.linalg.inv(SOFT_IRON), atol=0.005)
     cap = raw_field(rotation.rotate_inverse(head_motion(30.0), B_WORLD_UT), rng)
-    with pytest.raises(magcal.MagCalibrationError, match="more directions"):
-        magcal.fit_factory_soft_iron(cap, 49.0)  # head motion is no tumble
-    with pytest.raises(magcal.MagCalibrationError, match="factory_field_ut"):
-        magcal.fit_factory_soft_iron(tumble, -1.0)
+    with pytest.raises(magmodel.MagCalibrationError, match="more directions"):
+        magfit.fit_factory_soft_iron(cap, 49.0)  # head motion is no tumble
+    with pytest.raises(magmodel.MagCalibrationError, match="factory_field_ut"):
+        magfit.fit_factory_soft_iron(tumble, -1.0)
 
 
 def test_refinement_collects_nothing_while_flagged() -> None:
-    settings = magcal.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
+    settings = magmodel.MagCalSettings(collect_interval_us=20_000, buffer_samples=400,
                                      fit_samples=400, refine_interval_us=5_000_000,
                                      collect_min_step_ut=0.5, reference_field_ut=FIELD_UT)
     q = head_motion(20.0)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pluto.runtime import magcal, orientation, rotation
+from pluto.runtime import magcal, magmodel, orientation, rotation
 from pluto.runtime.errors import PlutoError
 
 G = orientation.STANDARD_GRAVITY_M_S2
@@ -116,7 +116,7 @@ def test_magnetic_anomaly_suspends_yaw_correction() -> None:
     q, gyro, accel, mag = rotating_head(20.0, rng, np.zeros(3))
     identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     monitor = magcal.MagnetometerMonitor(
-        calibration=magcal.MagCalibration((0.0, 0.0, 0.0), identity, 52.0, math.radians(72.0))
+        calibration=magmodel.MagCalibration((0.0, 0.0, 0.0), identity, 52.0, math.radians(72.0))
     )
     disturbed = mag.copy()
     window = slice(5 * RATE_HZ, 8 * RATE_HZ)
@@ -138,7 +138,7 @@ def test_a_reference_vector_from_the_calibration_sets_the_yaw_frame() -> None:
     q, gyro, accel, mag = rotating_head(20.0, rng, np.zeros(3))
     turn = rotation.from_axis_angle(UP, np.array(math.radians(30.0)))
     identity = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-    cal = magcal.MagCalibration((0.0, 0.0, 0.0), identity, 52.0, math.radians(72.0), 0.0,
+    cal = magmodel.MagCalibration((0.0, 0.0, 0.0), identity, 52.0, math.radians(72.0), 0.0,
                                 tuple(rotation.rotate(turn, B_WORLD_UT).tolist()))
     monitor = magcal.MagnetometerMonitor(calibration=cal)
     out = orientation.OrientationFilter(mag_monitor=monitor).run(
