@@ -1,6 +1,6 @@
 """Calibration windows for int8 post-training quantisation (an onnxruntime data reader).
 
-Owns :func:`calibration_reader`: equal-size batches of ``[N, T, C]`` training
+Owns :func:`calibration_reader`: equal-size batches of ``[N, window_samples, channels]`` training
 windows, evenly subsampled, fed to onnxruntime's calibrators.
 """
 
@@ -27,7 +27,8 @@ def _batches(windows: NDArray[np.floating[Any]] | Iterable[NDArray[np.floating[A
         windows = np.concatenate(parts) if parts else np.zeros((0, 1, 1), np.float32)
         windows = windows[:limit] if limit else windows
     if windows.ndim != 3:
-        raise ConfigError(f"calibration windows shape {windows.shape}; expected [N, T, C]")
+        raise ConfigError(f"calibration windows shape {windows.shape}; "
+                          "expected [N, window_samples, channels]")
     idx = np.arange(len(windows))
     if limit and len(idx) > limit:
         idx = np.linspace(0, len(windows) - 1, limit).round().astype(np.int64)
@@ -40,12 +41,13 @@ def calibration_reader(windows: NDArray[np.floating[Any]] | Iterable[NDArray[np.
                        input_name: str, settings: QuantizeSettings = DEFAULT_QUANTIZE) -> Any:
     """A :class:`WindowCalibrationReader` (an onnxruntime ``CalibrationDataReader``).
 
-    ``windows``: an array ``[N, T, C]`` float32 or an iterable of such batches.
+    ``windows``: an array ``[N, window_samples, channels]`` float32 or an iterable of such batches.
     """
     from onnxruntime.quantization import CalibrationDataReader
 
     class WindowCalibrationReader(CalibrationDataReader):  # type: ignore[misc]
-        """Feeds ``{input_name: [B, T, C]}`` batches (``set_range`` selects a stride of them)."""
+        """Feeds ``{input_name: [B, window_samples, channels]}`` batches (``set_range``
+        selects a stride of them)."""
 
         def __init__(self) -> None:
             self.batches = _batches(windows, settings.batch_windows,

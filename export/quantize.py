@@ -86,7 +86,8 @@ def _quantize_static_qdq(src: Path, dst: Path, reader: Any, settings: QuantizeSe
 
     n = len(reader)
     if n == 0:
-        raise ConfigError("no calibration windows; expected [N, T, C] training windows")
+        raise ConfigError("no calibration windows; expected [N, window_samples, channels] "
+                          "training windows")
     method = {"minmax": CalibrationMethod.MinMax, "entropy": CalibrationMethod.Entropy,
               "percentile": CalibrationMethod.Percentile}[settings.calibrate_method]
     stride = max(d for d in range(1, min(settings.stride_batches, n) + 1) if n % d == 0)
@@ -102,7 +103,7 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
                   settings: QuantizeSettings = DEFAULT_QUANTIZE) -> QuantizeResult:
     """Quantise ``fp32_model`` (path or bytes) to ``out_path`` calibrated on ``windows``.
 
-    ``windows``: ``[N, T, C]`` float32 training windows (or batches of them).
+    ``windows``: ``[N, window_samples, channels]`` float32 training windows (or batches of them).
     Raises :class:`ModelArtifactError` if the model cannot be quantised to an
     all-integer graph, :class:`ConfigError` for bad windows.
     """
