@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.runtime.errors import ConfigError, ModelArtifactError
+from pluto.runtime.int8_saturation import INT8_MIN, SaturationCounts
 from pluto.runtime.payload_format import Add, Conv1D, Dense, Layer, Payload, TakeLast
 
 I8 = NDArray[np.int8]
@@ -122,13 +123,17 @@ def requantize(acc: I64, multiplier: Any, shift: Any, rounding: str = "rne") -> 
     raise ConfigError(f"rounding {rounding!r}: expected one of {ROUNDING_MODES}")
 
 
-def quantize(x: NDArray[np.floating[Any]], scale: float, zero_point: int) -> I8:
+def quantize(x: NDArray[np.floating[Any]], scale: float, zero_point: int,
+             sat: SaturationCounts | None = None) -> I8:
     """ONNX QuantizeLinear as MLAS computes it: clamp(rint(x / scale) + zp) in float32.
 
     The division is float32 (IEEE, correctly rounded), ties to even; NaN maps to −128.
+    ``sat`` counts the clamped values (its input tensor's row).
     """
     lo, hi = np.float32(-128 - zero_point), np.float32(127 - zero_point)
     v = np.asarray(x, np.float32) / np.float32(scale)
+    if sat is not None:  # rint(v) outside [lo, hi] ⇔ v beyond them by more than half a step
+        sat.add(sat.input_index, v, float(lo) - 0.5, float(hi) + 0.5)
     v = np.where(np.isnan(v), lo, np.clip(v, lo, hi))
     return (np.rint(v).astype(np.int32) + zero_point).astype(np.int8)
 
@@ -181,11 +186,12 @@ def _geometry(layer: Conv1D | Dense) -> tuple[I8, int, int, int]:
 
 
 def conv1d(x: I8, layer: Conv1D | Dense, zp_in: int, zp_out: int, rounding: str = "rne",
-           work: dict[str, NDArray[Any]] | None = None) -> I8:
+           work: dict[str, NDArray[Any]] | None = None,
+           sat: SaturationCounts | None = None) -> I8:
     """``Conv1D`` on ``[N, T, C_in]`` (or ``Dense`` on ``[N, C_in]``) → int8 output.
 
     ``work`` (from :func:`conv_work`) holds preallocated buffers; without it the
-    buffers are allocated for this call.
+    buffers are allocated for this call. ``sat`` counts the clamped outputs.
     """
     dense = isinstance(layer, Dense)
     w, d, pl, _ = _geometry(layer)
@@ -202,6 +208,8 @@ def conv1d(x: I8, layer: Conv1D | Dense, zp_in: int, zp_out: int, rounding: str 
         acc += tmp
     total = acc.astype(np.int64) + layer.bias.astype(np.int64)
     y = requantize(total, layer.multiplier, layer.shift, rounding) + zp_out
+    if sat is not None:
+        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min == INT8_MIN)
     out = np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
     return out[:, 0] if dense else out
 
@@ -222,11 +230,11 @@ def conv_work(layer: Conv1D | Dense, batch: int, t_in: int, zp_in: int) -> dict[
 
 
 def add(a: I8, b: I8, layer: Add, zps: tuple[int, int, int], rounding: str = "rne",
-        tflm: TflmAddParams | None = None) -> I8:
+        tflm: TflmAddParams | None = None, sat: SaturationCounts | None = None) -> I8:
     """Residual ``Add`` of two int8 tensors; ``zps`` = (zp_a, zp_b, zp_out).
 
     ``"tflm"`` rounding computes TFLM's int8 Add from ``tflm`` instead of the
-    payload's multipliers.
+    payload's multipliers. ``sat`` counts the clamped outputs.
     """
     zp_a, zp_b, zp_out = zps
     da = a.astype(np.int64) - zp_a
@@ -246,6 +254,8 @@ def add(a: I8, b: I8, layer: Add, zps: tuple[int, int, int], rounding: str = "rn
             y = (num + (np.int64(1) << (k - 1))) >> k
         else:
             raise ConfigError(f"rounding {rounding!r}: expected one of {ROUNDING_MODES}")
+    if sat is not None:
+        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min == INT8_MIN)
     return np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
 
 
@@ -256,10 +266,14 @@ class Int8Interpreter:
     accepts any number of windows and feeds them in chunks of ``batch``.
     ``rounding`` overrides the payload's (for measurement only). After a call,
     :meth:`tensor` returns any tensor of the last chunk by name or index.
-    Raises :class:`ModelArtifactError` if the payload is inconsistent.
+    ``count_saturation``: ``saturation`` (a :class:`SaturationCounts`, else
+    None) accumulates the clipped input and activation values of every call
+    until its ``reset()``. Raises :class:`ModelArtifactError` if the payload
+    is inconsistent.
     """
 
-    def __init__(self, payload: Payload, batch: int = 1, rounding: str | None = None) -> None:
+    def __init__(self, payload: Payload, batch: int = 1, rounding: str | None = None,
+                 count_saturation: bool = False) -> None:
         self.payload = payload
         self.rounding = payload.rounding if rounding is None else rounding
         if self.rounding not in ROUNDING_MODES:
@@ -275,6 +289,8 @@ class Int8Interpreter:
             self._work.append(self._prepare(layer))
         self.input_info = tensors[payload.input_tensor]
         self.output_info = tensors[payload.output_tensor]
+        self.saturation = SaturationCounts([t.name for t in tensors], payload.input_tensor
+                                           ) if count_saturation else None
 
     def _prepare(self, layer: Layer) -> Any:
         t = self.payload.tensors
@@ -310,11 +326,12 @@ class Int8Interpreter:
         t = self.payload.tensors
         if isinstance(layer, Conv1D | Dense):
             return conv1d(inputs[0], layer, t[layer.input].zero_point,
-                          t[layer.output].zero_point, self.rounding, work)
+                          t[layer.output].zero_point, self.rounding, work, self.saturation)
         if isinstance(layer, Add):
             zps = (t[layer.input_a].zero_point, t[layer.input_b].zero_point,
                    t[layer.output].zero_point)
-            return add(inputs[0], inputs[1], layer, zps, self.rounding, self._work[index])
+            return add(inputs[0], inputs[1], layer, zps, self.rounding, self._work[index],
+                       self.saturation)
         return inputs[0][:, -1]
 
     def invoke_quantized(self, q_in: I8) -> I8:
@@ -334,7 +351,8 @@ class Int8Interpreter:
         if x.shape != (self.batch, *self.input_info.shape):
             raise ConfigError(f"windows shape {x.shape}; expected "
                               f"{(self.batch, *self.input_info.shape)}")
-        q = self.invoke_quantized(quantize(x, self.input_info.scale, self.input_info.zero_point))
+        q = self.invoke_quantized(quantize(x, self.input_info.scale, self.input_info.zero_point,
+                                           self.saturation))
         return dequantize(q, self.output_info.scale, self.output_info.zero_point)[:, None, :]
 
     def run(self, windows: NDArray[np.floating[Any]], keep: bool = False
@@ -350,7 +368,11 @@ class Int8Interpreter:
             if m < self.batch:
                 chunk = np.concatenate([chunk, np.zeros((self.batch - m, *chunk.shape[1:]),
                                                         np.float32)])
+            if self.saturation is not None:  # the zero padding does not count
+                self.saturation.rows = m
             logits[start:start + m] = self.invoke(chunk)[:m]
             for name in kept:
                 kept[name].append(self.tensor(name)[:m].copy())
+        if self.saturation is not None:
+            self.saturation.rows = None
         return logits, {name: np.concatenate(parts) for name, parts in kept.items() if parts}
