@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from pluto.export.int8_calibration import calibration_reader
 from pluto.export.quantize_settings import DEFAULT_QUANTIZE, QuantizeSettings
-from pluto.export.scale_alignment import align_scales
+from pluto.export.scale_alignment import align_scales, widen_input_range
 from pluto.recordings.atomic import write_bytes
 from pluto.runtime.errors import ConfigError, ModelArtifactError
 
@@ -120,7 +120,11 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
         onnx.save(fp32, str(src))
         _quantize_static_qdq(src, dst, reader, settings)
         qdq = onnx.load(str(dst))
-    changes = align_scales(qdq, fp32, settings) if settings.align else []
+    changes: list[dict[str, Any]] = []
+    if settings.align and settings.input_headroom is not None:
+        widened = widen_input_range(qdq, settings.input_headroom * reader.abs_max)
+        changes += [widened] if widened is not None else []
+    changes += align_scales(qdq, fp32, settings) if settings.align else []
     onnx.checker.check_model(qdq)
     write_bytes(Path(out_path), qdq.SerializeToString())
     ops = integer_graph_ops(Path(out_path))

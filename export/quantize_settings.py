@@ -8,11 +8,13 @@ alignment (:mod:`pluto.export.scale_alignment`) and the driver
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pluto.runtime.errors import ConfigError
 
 CALIBRATION_METHODS = ("minmax", "entropy", "percentile")
+INPUT_HEADROOM = None  # set after bench/int8_saturation.py; see QuantizeSettings
 
 
 @dataclass(frozen=True)
@@ -27,7 +29,17 @@ class QuantizeSettings:
     collection round bound the calibrator's memory; ``requant_grid_bits`` K of the
     conv/dense 2^-K grid (16: float32 exact for |out| < 256); ``add_grid_bits``
     0 = per Add; ``align`` False keeps ORT's raw scales (then ORT and the payload
-    differ near ties)."""
+    differ near ties, and the input range stays the calibrated one).
+
+    ``input_headroom``: the model input's int8 range is at least ``±headroom ×``
+    the largest |x| of the calibration windows (symmetric, zero point 0), not
+    only the calibrator's percentile range (None: that range alone). The
+    calibration windows are synthetic; real head motion reaches further
+    (faster translations), and an input clamped at ±127 changes the window the
+    network sees — the int8 and fp32 detectors then part ways
+    (``bench/int8_saturation.py`` measures the input and activation saturation
+    and the fp32-vs-int8 label agreement on real recordings). The price is
+    resolution: each input step is ``range / 127``."""
 
     calibrate_method: str = "percentile"
     percentile: float = 99.9
@@ -37,6 +49,7 @@ class QuantizeSettings:
     requant_grid_bits: int = 16
     add_grid_bits: int = 0
     align: bool = True
+    input_headroom: float | None = INPUT_HEADROOM
 
     def __post_init__(self) -> None:
         if self.calibrate_method not in CALIBRATION_METHODS:
@@ -47,6 +60,10 @@ class QuantizeSettings:
                               "and stride_batches >= 1 expected")
         if not 50 < self.percentile <= 100:
             raise ConfigError(f"QuantizeSettings.percentile={self.percentile}: expected (50, 100]")
+        if self.input_headroom is not None and not (
+                math.isfinite(self.input_headroom) and self.input_headroom >= 1.0):
+            raise ConfigError(f"QuantizeSettings.input_headroom={self.input_headroom}: "
+                              "expected None or a finite factor >= 1")
         if not 1 <= self.requant_grid_bits <= 16 or not 0 <= self.add_grid_bits <= 16:
             raise ConfigError("QuantizeSettings: grid bits expected in 1..16 (add: 0 = auto)")
 

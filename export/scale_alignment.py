@@ -84,6 +84,45 @@ def add_grid_bits(ratio_a: float, ratio_b: float) -> int:
     return k
 
 
+LAYOUT_OPS = frozenset({"Transpose", "Reshape", "Squeeze", "Unsqueeze", "Flatten"})
+
+
+def widen_input_range(qdq: Any, range_abs: float) -> dict[str, Any] | None:
+    """Give the model input's quantiser at least ``[−range_abs, range_abs]``, in place.
+
+    The input activation is the graph input or the first layout op's output
+    (Transpose, Reshape, …) that has a QuantizeLinear. Its uint8 scale becomes
+    ``range_abs / 127`` with zero point 128 (int8 zero point 0: symmetric,
+    ``[−128, 127]·scale``), unless the calibrated range already covers
+    ``range_abs`` on both sides. Run before :func:`align_scales`, which
+    re-quantises the first layer's weights and bias for the new scale. Returns
+    the change record (``kind`` ``"input"``) or None when nothing changed.
+    Raises :class:`ModelArtifactError` when no quantised input is found.
+    """
+    g = QdqGraph(qdq)
+    act = qdq.graph.input[0].name
+    while act not in g.quants:
+        nxt = [n for n in qdq.graph.node if n.op_type in LAYOUT_OPS and n.input[0] == act]
+        if not nxt:
+            raise ModelArtifactError(f"model input {qdq.graph.input[0].name!r} reaches no "
+                                     "QuantizeLinear through layout ops; expected a QDQ graph")
+        act = str(nxt[0].output[0])
+    scale_name = g.scale_name(act)
+    zp_names = {q.input[2] for q in g.quants[act]}
+    if len(zp_names) != 1:
+        raise ModelArtifactError(f"input activation {act!r} has {len(zp_names)} zero points")
+    zp_name = zp_names.pop()
+    old_s, old_zp = float(g.scale(act)), int(g.array(zp_name))
+    if old_s * min(old_zp, 255 - old_zp) >= range_abs:
+        return None
+    new_s = np.float32(range_abs / 127.0)
+    g.set(scale_name, np.array(new_s, np.float32))
+    g.set(zp_name, np.array(128, np.uint8))
+    return {"kind": "input", "name": act, "old": old_s, "new": float(new_s),
+            "relative_change": float(new_s) / old_s - 1.0, "old_zero_point": old_zp,
+            "range_abs": float(range_abs)}
+
+
 def align_scales(qdq: Any, fp32: Any, settings: QuantizeSettings = DEFAULT_QUANTIZE
                  ) -> list[dict[str, Any]]:
     """Legalise the scales of a QDQ ``onnx.ModelProto`` in place (see the module docstring).
