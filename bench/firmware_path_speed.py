@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import truth_common as tc
 
-from pluto.runtime import magcal
+from pluto.runtime import magmodel
 from pluto.runtime.ahrs import Ahrs, AhrsSettings
 from pluto.runtime.firmware import Firmware, FirmwareSettings, ImuSample
 from pluto.runtime.preprocessing import Preprocessor, highpass_coefficients
@@ -48,7 +48,7 @@ def ours(sub: tc.Subject, n: int, detector: str, artifacts: Path | None
     power-on; ns of each detector job and of each calibration job (still-block absorption
     and magnetometer fits), run between samples as their tasks would."""
     accel_t, _ = tc.accel_table(sub)
-    ms = magcal.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
+    ms = magmodel.MagCalSettings(reference_field_ut=52.0, auto_fit=False)
     ahrs = Ahrs(AhrsSettings(magnetometer=ms, learn_inline=False), accel_table=accel_t)
     fw = Firmware(FirmwareSettings(detector=detector), artifacts=artifacts, ahrs=ahrs)
     mags = [m if math.isfinite(m[0]) else None for m in sub.mag_ut[:n].tolist()]
@@ -74,7 +74,7 @@ def ours(sub: tc.Subject, n: int, detector: str, artifacts: Path | None
     return (out, np.asarray(dets, dtype=np.int64), np.asarray(cals, dtype=np.int64), fw.ahrs)
 
 
-def textbook(sub: tc.Subject, n: int, cal: magcal.MagCalibration) -> np.ndarray:
+def textbook(sub: tc.Subject, n: int, cal: magmodel.MagCalibration) -> np.ndarray:
     """Per-sample ns of the same path written with small numpy arrays and ``@``."""
     bias_g, bias_a = np.full(3, 0.03), np.full(3, 0.3)
     m_g = m_a = np.eye(3)
@@ -147,7 +147,7 @@ def main() -> None:
         ap.error(f"--detector {detector} needs --artifacts (a `pluto export` folder)")
     a, dets, cals, ahrs = ours(sub, n, detector, args.artifacts)
     mon = ahrs.monitor
-    identity = magcal.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
+    identity = magmodel.MagCalibration((0.0, 0.0, 0.0), (1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0), 52.0)
     cal = mon.calibration if mon is not None and mon.calibration is not None else identity
     base = textbook(sub, n, cal)
     med, p99 = float(np.median(a)) / 1e3, float(np.percentile(a, 99)) / 1e3

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pluto.runtime import bias_flash
 from pluto.runtime import detector as registry
 from pluto.runtime.ahrs import DEFAULT_AHRS_SETTINGS, Ahrs, AhrsSettings
 from pluto.runtime.detector import STILLNESS, Detector, WindowDetector
@@ -254,7 +255,7 @@ class Firmware:
             self.jobs["blocks"] += 1
             if self.ahrs.absorb_block():
                 self.jobs["table_writes"] += 1
-                image = self.ahrs.table.to_bytes()
+                image = bias_flash.table_to_bytes(self.ahrs.table)
         mon = self.ahrs.monitor
         if mon is not None and mon.fit_pending:
             self.jobs["mag_fits"] += 1
