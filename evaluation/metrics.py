@@ -106,23 +106,28 @@ def match_events(gt_s: F64, detected_s: F64, t_begin_s: float, t_end_s: float) -
         if len(inside):
             is_tp[inside[0]] = True
             delays.append(det[inside[0]] - g)
-    d = np.asarray(delays, dtype=np.float64)
     fp = det[~is_tp]
-    iv = np.diff(fp)
-    duration = max(0.0, float(t_end_s - t_begin_s))
+    return _scores(len(gt), len(det), np.asarray(delays, dtype=np.float64), fp, np.diff(fp),
+                   max(0.0, float(t_end_s - t_begin_s)))
+
+
+def _scores(gt_events: int, detected: int, delays_s: F64, fp_times_s: F64, intervals_s: F64,
+            duration_s: float) -> EventScores:
+    """EventScores from the matched delays, the FP times and the FP intervals."""
+    d, iv = delays_s, intervals_s
     return EventScores(
-        gt_events=len(gt),
-        detected=len(det),
+        gt_events=gt_events,
+        detected=detected,
         true_positives=len(d),
-        missed=len(gt) - len(d),
-        false_positives=len(fp),
+        missed=gt_events - len(d),
+        false_positives=len(fp_times_s),
         delays_s=d,
-        fp_times_s=fp,
+        fp_times_s=fp_times_s,
         delay_mean_s=float(d.mean()) if len(d) else None,
         delay_std_s=float(d.std()) if len(d) else None,
         fp_interval_mean_s=float(iv.mean()) if len(iv) else None,
         fp_interval_std_s=float(iv.std()) if len(iv) else None,
-        fp_interval_lower_bound_s=duration / (len(fp) + 1),
+        fp_interval_lower_bound_s=duration_s / (len(fp_times_s) + 1),
     )
 
 
@@ -159,24 +164,11 @@ def pool_events(parts: Sequence[EventScores], durations_s: Sequence[float]) -> E
         raise PlutoError(f"pool_events: {len(parts)} parts and {len(durations_s)} durations; "
                          "expected equal, ≥ 1")
     offsets = np.concatenate([[0.0], np.cumsum(durations_s)[:-1]])
-    d = np.concatenate([p.delays_s for p in parts])
-    iv = np.concatenate([np.diff(p.fp_times_s) for p in parts])
-    fp = np.concatenate([p.fp_times_s + o for p, o in zip(parts, offsets, strict=True)])
-    n_fp = sum(p.false_positives for p in parts)
-    return EventScores(
-        gt_events=sum(p.gt_events for p in parts),
-        detected=sum(p.detected for p in parts),
-        true_positives=sum(p.true_positives for p in parts),
-        missed=sum(p.missed for p in parts),
-        false_positives=n_fp,
-        delays_s=d,
-        fp_times_s=fp,
-        delay_mean_s=float(d.mean()) if len(d) else None,
-        delay_std_s=float(d.std()) if len(d) else None,
-        fp_interval_mean_s=float(iv.mean()) if len(iv) else None,
-        fp_interval_std_s=float(iv.std()) if len(iv) else None,
-        fp_interval_lower_bound_s=float(sum(durations_s)) / (n_fp + 1),
-    )
+    return _scores(
+        sum(p.gt_events for p in parts), sum(p.detected for p in parts),
+        np.concatenate([p.delays_s for p in parts]),
+        np.concatenate([p.fp_times_s + o for p, o in zip(parts, offsets, strict=True)]),
+        np.concatenate([np.diff(p.fp_times_s) for p in parts]), float(sum(durations_s)))
 
 
 def pool_temporal(parts: Sequence[Temporal], durations_s: Sequence[float]) -> Temporal:

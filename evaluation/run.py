@@ -133,29 +133,17 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
             Check(f"{pluto.name}: accuracy ≥ {acc}", f"{c.accuracy:.3f}", c.accuracy >= acc)
         )
         checks.append(Check(f"{pluto.name}: F1 ≥ {f1}", f"{c.f1:.3f}", c.f1 >= f1))
-        tcn = by.get("TCN (ORT)")
+        rivals = [("Otsu", by["Otsu"], paper.FP_INTERVAL_VS_OTSU)]
+        if "TCN (ORT)" in by:
+            rivals.append(("TCN", by["TCN (ORT)"], paper.FP_INTERVAL_VS_TCN))
         for kind in ("starts", "stops"):
             p = getattr(pluto.temporal, kind)
-            o = getattr(by["Otsu"].temporal, kind)
             pv = p.fp_interval_mean_s or p.fp_interval_lower_bound_s
-            ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
-            checks.append(
-                Check(
-                    f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_OTSU:g} × Otsu's",
-                    f"{pv:.2f} vs {ov:.2f} s",
-                    pv >= paper.FP_INTERVAL_VS_OTSU * ov,
-                )
-            )
-            if tcn is not None:
-                q = getattr(tcn.temporal, kind)
-                tv = q.fp_interval_mean_s or q.fp_interval_lower_bound_s
-                checks.append(
-                    Check(
-                        f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_TCN:g} × TCN's",
-                        f"{pv:.2f} vs {tv:.2f} s",
-                        pv >= paper.FP_INTERVAL_VS_TCN * tv,
-                    )
-                )
+            for rival, res_, factor in rivals:
+                o = getattr(res_.temporal, kind)
+                ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
+                checks.append(Check(f"{kind}: Pluto FP interval ≥ {factor:g} × {rival}'s",
+                                    f"{pv:.2f} vs {ov:.2f} s", pv >= factor * ov))
     if "Pluto, STF" in rows and "KF, STF" in rows:
         a, b = rows["Pluto, STF"].mean_pct, rows["KF, STF"].mean_pct
         checks.append(

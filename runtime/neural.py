@@ -55,8 +55,31 @@ def _argmax2(logits: F32) -> int:
     return MOTION if float(logits[1]) > float(logits[0]) else STILLNESS
 
 
+class _LogitDetector:
+    """Shared part of the single-model window detectors: ``logits`` → ``state``."""
+
+    window_samples: int
+
+    def __init__(self) -> None:
+        self.logits: F32 = np.zeros(2, np.float32)
+        self.state = STILLNESS
+
+    def reset(self) -> None:
+        self.state = STILLNESS
+        self.logits = np.zeros(2, np.float32)
+
+    def _window_logits(self, window_m_s2: F32) -> F32:
+        raise NotImplementedError
+
+    def classify(self, window_m_s2: F32) -> int:
+        """One window ``[T, 3]`` → 0 (stillness) or 1 (motion); ``logits`` keeps the logits."""
+        self.logits = self._window_logits(window_m_s2)
+        self.state = _argmax2(self.logits)
+        return self.state
+
+
 @register("int8")
-class Int8Detector:
+class Int8Detector(_LogitDetector):
     """The int8 payload on the integer reference kernels (batch 1), from ``artifacts``.
 
     ``artifacts``: a folder with ``manifest.json`` (or the manifest itself).
@@ -67,30 +90,22 @@ class Int8Detector:
         from pluto.runtime.int8 import Int8Interpreter
         from pluto.runtime.payload_format import load_bundle
 
+        super().__init__()
         self.bundle = load_bundle(Path(artifacts))
         self.interpreter = Int8Interpreter(self.bundle.payload, batch=1)
-        shape = self.interpreter.input_info.shape
-        self.window_samples = int(shape[0])
-        self.logits: F32 = np.zeros(2, np.float32)
-        self.state = STILLNESS
+        self.window_samples = int(self.interpreter.input_info.shape[0])
 
-    def reset(self) -> None:
-        self.state = STILLNESS
-        self.logits[:] = 0.0
-
-    def classify(self, window_m_s2: F32) -> int:
-        """One window ``[T, 3]`` → 0 (stillness) or 1 (motion); ``logits`` keeps the logits."""
-        self.logits = self.interpreter.invoke(window_m_s2)[0, 0, :2]
-        self.state = _argmax2(self.logits)
-        return self.state
+    def _window_logits(self, window_m_s2: F32) -> F32:
+        return self.interpreter.invoke(window_m_s2)[0, 0, :2]
 
 
 @register("onnx")
-class OnnxDetector:
+class OnnxDetector(_LogitDetector):
     """An fp32 window model through onnxruntime: ``model`` is the ``.onnx`` file
     (``[batch, T, 3] → [batch, 1, 2]``, fixed ``T``)."""
 
     def __init__(self, model: Path | str) -> None:
+        super().__init__()
         self.path = Path(model)
         self.session = ort_session(self.path)
         inp = self.session.get_inputs()[0]
@@ -99,19 +114,9 @@ class OnnxDetector:
                                      "[batch, T, 3] with a fixed T")
         self.input_name = inp.name
         self.window_samples = int(inp.shape[1])
-        self.logits: F32 = np.zeros(2, np.float32)
-        self.state = STILLNESS
 
-    def reset(self) -> None:
-        self.state = STILLNESS
-        self.logits[:] = 0.0
-
-    def classify(self, window_m_s2: F32) -> int:
-        x = np.ascontiguousarray(window_m_s2, np.float32)[None]
-        out = self.session.run(None, {self.input_name: x})[0]
-        self.logits = np.asarray(out, np.float32).reshape(-1)[:2]
-        self.state = _argmax2(self.logits)
-        return self.state
+    def _window_logits(self, window_m_s2: F32) -> F32:
+        return self.batch_logits(np.asarray(window_m_s2, np.float32)[None])[0]
 
     def batch_logits(self, windows: F32) -> F32:
         """Logits ``[B, 2]`` of windows ``[B, T, 3]`` in one call (offline evaluation)."""
