@@ -40,7 +40,7 @@ def device_accel(t_s: F64, accel_m_s2: F64, gyro_rad_s: F64, rate_hz: float) -> 
             )
         ]
     )
-    settings = preprocessing.PreprocessSettings(sample_rate_hz=rate_hz)
+    settings = preprocessing.PreprocessSettings(rate_hz=rate_hz)
     return preprocessing.preprocess_batch(q, accel_m_s2, settings)
 
 

@@ -84,7 +84,7 @@ def md_from_raw(
             )
         )
     settings = preprocessing.PreprocessSettings(
-        sample_rate_hz=imu_rate_hz(t), highpass_cutoff_hz=highpass_cutoff_hz, up_world=up
+        rate_hz=imu_rate_hz(t), highpass_cutoff_hz=highpass_cutoff_hz, up_world=up
     )
     accel_world = preprocessing.preprocess_batch(q, acc.values, settings)
     gyro_world = rotation.rotate(q, gyro)

@@ -100,9 +100,9 @@ class FirmwareSettings:
 
     def __post_init__(self) -> None:
         device_stride(self.rate_hz, self.device_hz)  # raises ConfigError if it does not divide
-        if abs(self.preprocess.sample_rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
-            raise ConfigError(f"FirmwareSettings: preprocess.sample_rate_hz "
-                              f"{self.preprocess.sample_rate_hz} differs from rate_hz "
+        if abs(self.preprocess.rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
+            raise ConfigError(f"FirmwareSettings: preprocess.rate_hz "
+                              f"{self.preprocess.rate_hz} differs from rate_hz "
                               f"{self.rate_hz}; the high-pass is designed for the IMU rate")
         if not isinstance(self.detector, str) or not self.detector:
             raise ConfigError(f"FirmwareSettings.detector={self.detector!r}: expected a name")

@@ -42,23 +42,23 @@ ACCEL_ABS_MAX_M_S2 = 1e6  # beyond this an acceleration component is not a readi
 class PreprocessSettings:
     """Preprocessing settings, validated at construction.
 
-    ``sample_rate_hz`` is the nominal IMU rate the biquad is designed for;
+    ``rate_hz`` is the nominal IMU rate the biquad is designed for;
     ``highpass_cutoff_hz`` its -3 dB corner; ``up_world`` the world frame's
     unit up axis (the synthetic set and the orientation filter use z-up).
     """
 
-    sample_rate_hz: float = 500.0
+    rate_hz: float = 500.0
     highpass_cutoff_hz: float = 0.2
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
     up_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
     def __post_init__(self) -> None:
-        if not 1.0 <= self.sample_rate_hz <= 10_000.0:
-            raise ConfigError(f"sample_rate_hz={self.sample_rate_hz}: expected 1..10000 Hz")
-        if not 0.0 < self.highpass_cutoff_hz < 0.25 * self.sample_rate_hz:
+        if not 1.0 <= self.rate_hz <= 10_000.0:
+            raise ConfigError(f"rate_hz={self.rate_hz}: expected 1..10000 Hz")
+        if not 0.0 < self.highpass_cutoff_hz < 0.25 * self.rate_hz:
             raise ConfigError(
                 f"highpass_cutoff_hz={self.highpass_cutoff_hz}: expected 0 < f < "
-                f"{0.25 * self.sample_rate_hz} Hz (a quarter of the sample rate)"
+                f"{0.25 * self.rate_hz} Hz (a quarter of the sample rate)"
             )
         if abs(math.hypot(*self.up_world) - 1.0) > 1e-9:
             raise ConfigError(f"up_world={self.up_world}: expected a unit vector")
@@ -69,7 +69,7 @@ DEFAULT_PREPROCESS_SETTINGS = PreprocessSettings()
 
 def highpass_coefficients(settings: PreprocessSettings) -> tuple[F64, F64]:
     """Normalised biquad ``(b, a)`` (``a[0] == 1``) of the Butterworth high-pass."""
-    w0 = 2.0 * math.pi * settings.highpass_cutoff_hz / settings.sample_rate_hz
+    w0 = 2.0 * math.pi * settings.highpass_cutoff_hz / settings.rate_hz
     alpha = math.sin(w0) / (2.0 * (1.0 / math.sqrt(2.0)))
     cos_w0 = math.cos(w0)
     a0 = 1.0 + alpha

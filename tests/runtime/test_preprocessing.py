@@ -37,7 +37,7 @@ def test_output_starts_at_zero_and_removes_dc() -> None:
 def test_highpass_response_at_cutoff_is_minus_3db() -> None:
     s = pp.DEFAULT_PREPROCESS_SETTINGS
     b, a = pp.highpass_coefficients(s)
-    z = np.exp(1j * 2 * np.pi * s.highpass_cutoff_hz / s.sample_rate_hz)
+    z = np.exp(1j * 2 * np.pi * s.highpass_cutoff_hz / s.rate_hz)
     h = (b[0] + b[1] / z + b[2] / z**2) / (a[0] + a[1] / z + a[2] / z**2)
     assert 20 * np.log10(abs(h)) == pytest.approx(-3.0103, abs=1e-3)
 
@@ -45,7 +45,7 @@ def test_highpass_response_at_cutoff_is_minus_3db() -> None:
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"sample_rate_hz": 0.5},
+        {"rate_hz": 0.5},
         {"highpass_cutoff_hz": 0.0},
         {"highpass_cutoff_hz": 200.0},
         {"up_world": (0.0, 0.0, 2.0)},
