@@ -44,7 +44,8 @@ from pluto.firmware_sim.flash import Flash, TableStore
 from pluto.firmware_sim.profiles import DEFAULT_PROFILE, SimProfile
 from pluto.firmware_sim.workload import FirmwareWorkload, new_flash
 from pluto.runtime.ahrs import Ahrs
-from pluto.runtime.calibration import BiasTable
+from pluto.runtime import bias_flash
+from pluto.runtime.bias_table import BiasTable
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.firmware import (
     DEFAULT_FIRMWARE_SETTINGS,
@@ -164,7 +165,7 @@ def task_set(profile: SimProfile, fws: FirmwareSettings, settings: SimSettings) 
 def _table_from(image: bytes | None, fws: FirmwareSettings) -> Ahrs | None:
     if image is None:
         return None
-    table = BiasTable.from_bytes(image, fws.ahrs.calibration)
+    table = bias_flash.table_from_bytes(image, fws.ahrs.calibration)
     return Ahrs(fws.ahrs, gyro_table=table.gyro, accel_table=table.accel)
 
 
@@ -199,7 +200,7 @@ def simulate(samples: Sequence[ImuSample], velocities: Sequence[tuple[int, Vec3 
     payload = getattr(bundle, "payload", None)
     det_cycles, det_source = costs.detector_cycles(
         profile, payload, artifacts, None if bundle is None else bundle.path("payload"))
-    image_bytes = len(fw.ahrs.table.to_bytes())
+    image_bytes = len(bias_flash.table_to_bytes(fw.ahrs.table))
     store = new_flash(profile, image_bytes)
     recorder = TraceRecorder(len(samples))
     start = min([*imu_times[:1], *rx_times[:1]], default=0)
@@ -303,7 +304,7 @@ def _merge(eng: Engine, logs: dict[str, TaskLog], agg: dict[str, Any]) -> None:
 def _exhaustive(profile: SimProfile, writes: list[tuple[int, bytes]], image_bytes: int
                 ) -> dict[str, int]:
     """Cut every operation of one table update (the run's first; old = the empty table)."""
-    old = BiasTable().to_bytes() if len(writes) < 2 else writes[0][1]
+    old = bias_flash.table_to_bytes(BiasTable()) if len(writes) < 2 else writes[0][1]
     new = writes[0][1] if len(writes) < 2 else writes[1][1]
     if not writes:
         new = bytes(b ^ 1 for b in old[:16]) + old[16:]

@@ -7,7 +7,8 @@ import random
 import pytest
 
 from pluto.firmware_sim.flash import Flash, TableStore
-from pluto.runtime.calibration import BiasTable
+from pluto.runtime.bias_flash import table_from_bytes, table_to_bytes
+from pluto.runtime.bias_table import BiasTable
 from pluto.runtime.errors import ConfigError
 
 
@@ -46,7 +47,7 @@ def test_every_cut_position_of_one_update_reboots_to_old_or_new() -> None:
 
 
 def test_the_real_calibration_image_survives_cuts_on_the_default_geometry() -> None:
-    image = BiasTable().to_bytes()
+    image = table_to_bytes(BiasTable())
     flash = Flash(pages=4, page_bytes=16 * 1024, program_bytes=4)
     store = TableStore(flash, len(image))
     assert store.slot_pages == 2
@@ -63,7 +64,7 @@ def test_the_real_calibration_image_survives_cuts_on_the_default_geometry() -> N
         trial.cut(ops[k], rng)
         got = TableStore(trial, len(image)).load()
         assert got is not None and got[1] in (image, bytes(changed))
-        BiasTable.from_bytes(got[1])  # and it parses
+        table_from_bytes(got[1])  # and it parses
 
 
 def test_random_cuts_over_many_updates_never_lose_a_completed_write() -> None:
