@@ -43,8 +43,8 @@ from pluto.firmware_sim.engine import NEVER, Engine, IrqSpec, Miss, TaskLog, Tas
 from pluto.firmware_sim.flash import Flash, TableStore
 from pluto.firmware_sim.profiles import DEFAULT_PROFILE, SimProfile
 from pluto.firmware_sim.workload import FirmwareWorkload, new_flash
-from pluto.runtime.ahrs import Ahrs
 from pluto.runtime import bias_flash
+from pluto.runtime.ahrs import Ahrs
 from pluto.runtime.bias_table import BiasTable
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.firmware import (
