@@ -38,6 +38,7 @@ Model (every rule below is what the cycle-exact tests compute by hand):
 
 from __future__ import annotations
 
+import gc
 import heapq
 from collections import deque
 from collections.abc import Sequence
@@ -224,8 +225,19 @@ class Engine:
         """Run until no work and no interrupt is left, or until ``stop_at``; returns ``now``.
 
         Written for speed: the loop keeps its state in locals and writes it back to
-        the engine before every workload call (which may :meth:`release`).
+        the engine before every workload call (which may :meth:`release`), and the
+        cyclic garbage collector is paused while it runs (the loop allocates
+        millions of small acyclic objects; collecting them cost ~20 %).
         """
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run(stop_at)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    def _run(self, stop_at: int) -> int:
         arr_t = [a[0] for a in self._arrivals]
         arr_s = [a[1] for a in self._arrivals]
         arr_i = [a[2] for a in self._arrivals]
