@@ -175,6 +175,9 @@ class Engine:
                     merged.append((t, s, i))
         merged.sort()
         self._arrivals = merged
+        self._arr_t = [a[0] for a in merged]  # columns, built once (run() may be sliced)
+        self._arr_s = [a[1] for a in merged]
+        self._arr_i = [a[2] for a in merged]
         self._ai = 0
         self.now = start_cycle
         self.idle_cycles = 0
@@ -238,9 +241,7 @@ class Engine:
                 gc.enable()
 
     def _run(self, stop_at: int) -> int:
-        arr_t = [a[0] for a in self._arrivals]
-        arr_s = [a[1] for a in self._arrivals]
-        arr_i = [a[2] for a in self._arrivals]
+        arr_t, arr_s, arr_i = self._arr_t, self._arr_s, self._arr_i
         n = len(arr_t)
         queues, logs, tasks, irqs = self.queues, self.logs, self.tasks, self.irqs
         fed = [False] * len(tasks)
