@@ -1,0 +1,251 @@
+"""Run a sweep's trials, one task each: in-process, on a local Dask cluster, or on a cluster.
+
+Backends (:func:`run_sweep`): ``workers == 1`` and no scheduler runs the
+trials in this process, in order, without importing Dask; otherwise a Dask
+``Client`` joins the scheduler at ``scheduler`` (or ``DASK_SCHEDULER_ADDRESS``)
+or starts a ``LocalCluster`` of ``workers`` single-threaded processes on
+127.0.0.1 (dashboard off unless asked for). Trials are submitted as workers
+can take them (at most two per worker thread in flight), never as one big
+graph up front.
+
+The data reach the workers once: every task carries the dataset's *path*
+and identity, and each worker process reads the recordings on its first
+trial and keeps them (the path must be shared, as it is on one machine or a
+cluster's shared filesystem). Each trial writes its artefacts into
+``OUT/trials/<key>/`` (so ``OUT`` must be shared too); when the sweep
+completes, the best trial's folder becomes ``OUT/best/`` and the rest go.
+
+A trial that raises is recorded as ``failed`` with its error and the sweep
+goes on; a trial whose worker dies is retried by the scheduler on another
+worker (Dask's ``allowed-failures``) and recorded as ``failed`` if that too is
+exhausted. Rows reach :class:`~pluto.sweep.table.Table` as trials finish.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pluto.recordings import atomic
+from pluto.runtime.errors import ConfigError, LinkError, PlutoError
+from pluto.sweep.spec import SweepSpec, Trial, data_identity
+from pluto.sweep.table import Row, Table
+
+Clock = Callable[[], float]
+ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
+CONNECT_TIMEOUT_S = 5
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did: the table, how many trials ran or were resumed, the best row."""
+
+    table: Table
+    ran: int
+    resumed: int
+    backend: str
+    best: Row | None
+    summary: str
+    plot: Path | None
+    dashboard: str | None
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or exc.__class__.__name__
+    return f"{exc.__class__.__name__}: {text}"[:300]
+
+
+def _worker_name() -> str:
+    if "distributed" not in sys.modules:
+        return "in-process"
+    from distributed import get_worker
+
+    try:
+        return str(get_worker().name)
+    except ValueError:  # not inside a worker
+        return "in-process"
+
+
+def run_trial(kind_name: str, data_root: str, data_id: str, options: dict[str, Any],
+              values: dict[str, Any], seed: int, trial_dir: str,
+              clock: Clock = time.perf_counter) -> dict[str, Any]:
+    """One trial as a task: ``{status, metrics, error, wall_s, worker}`` (never raises on a
+    trial's own failure). The artefacts land in ``trial_dir`` only if the trial succeeds."""
+    from pluto.sweep.kinds import kind
+
+    start = clock()
+    try:
+        k = kind(kind_name)
+        with atomic.output_dir(Path(trial_dir), overwrite=True) as tmp:
+            metrics = k.run(Path(data_root), data_id, options, values, seed, tmp)
+        out = {"status": "ok", "metrics": metrics, "error": ""}
+    except Exception as exc:  # a failed trial is a result, not the end of the sweep
+        out = {"status": "failed", "metrics": {}, "error": _one_line(exc)}
+    return {**out, "wall_s": round(clock() - start, 6), "worker": _worker_name()}
+
+
+@contextmanager
+def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterator[Any]:
+    """A ``distributed.Client`` on ``scheduler`` or on a new ``LocalCluster`` (127.0.0.1).
+
+    Raises :class:`ConfigError` if Dask is not installed and :class:`LinkError`
+    if the scheduler cannot be reached within 5 s.
+    """
+    try:
+        import logging
+
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ConfigError("Dask distributed is not installed; expected the 'sweep' extra "
+                          "(pip install -e '.[sweep]') or --workers 1") from None
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise LinkError(f"--scheduler {scheduler}: cannot reach the Dask scheduler "
+                            f"({_one_line(exc)}); expected a running `dask scheduler`, "
+                            "e.g. tcp://127.0.0.1:8786") from None
+        with client:
+            yield client
+        return
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0" if dashboard
+                           else None, silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
+        yield client
+
+
+def _submit_all(client: Any, todo: list[Trial], task: Callable[[Trial], tuple[Any, ...]],
+                done: Callable[[Trial, dict[str, Any]], None]) -> None:
+    from distributed import as_completed
+
+    nonce = uuid.uuid4().hex[:8]
+    threads = sum(client.nthreads().values()) or 1
+    queue = iter(todo)
+    futures: dict[str, Trial] = {}
+    ac = as_completed()
+
+    def submit_next() -> None:
+        t = next(queue, None)
+        if t is not None:
+            f = client.submit(run_trial, *task(t), key=f"pluto-trial-{t.index}-{t.key}-{nonce}",
+                              pure=False)
+            futures[f.key] = t
+            ac.add(f)
+
+    for _ in range(max(2, 2 * threads)):
+        submit_next()
+    for fut in ac:
+        t = futures.pop(fut.key)
+        try:
+            res = fut.result()
+        except Exception as exc:  # KilledWorker after the scheduler's retries, cancellation
+            res = {"status": "failed", "metrics": {}, "error": _one_line(exc), "wall_s": 0.0,
+                   "worker": ""}
+        fut.release()
+        done(t, res)
+        submit_next()
+
+
+def _prepare_out(out: Path, resume: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise PlutoError(f"{out}: exists and is not a folder; expected a sweep output folder")
+    if out.is_dir() and any(out.iterdir()) and not resume:
+        what = "holds an earlier sweep (pass --resume to continue it)" if (
+            out / "results.json").is_file() else "is not empty and holds no sweep"
+        raise PlutoError(f"{out}: {what}; expected a new folder for --out")
+    if out.is_dir() and resume and any(out.iterdir()) and not (out / "results.json").is_file():
+        raise PlutoError(f"{out}: --resume, but the folder holds no results.json of a sweep")
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _keep_best(out: Path, best: Row | None) -> None:
+    trials, dest = out / "trials", out / "best"
+    if best is not None and (trials / best.key).is_dir():
+        old = out / f".best.old-{os.getpid()}"
+        if dest.exists():
+            os.replace(dest, old)
+        os.replace(trials / best.key, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    if best is not None and dest.is_dir():
+        atomic.write_bytes(dest / "row.json", (
+            f'{{"trial": {best.trial}, "key": "{best.key}", "seed": {best.seed}}}\n').encode())
+    shutil.rmtree(trials, ignore_errors=True)
+
+
+def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None,
+              scheduler: str | None = None, resume: bool = False, dashboard: bool = False,
+              progress: bool = False, clock: Clock = time.perf_counter) -> SweepResult:
+    """Run every trial of ``spec`` not yet finished in ``out`` and write the results there.
+
+    ``workers`` defaults to the machine's cores; ``scheduler`` (else the
+    ``DASK_SCHEDULER_ADDRESS`` environment variable) joins a running cluster.
+    Raises :class:`PlutoError` for an ``out`` that holds something else, or an
+    earlier sweep without ``resume``; :class:`LinkError` for an unreachable scheduler.
+    """
+    from tqdm import tqdm
+
+    out = Path(out).resolve()
+    scheduler = scheduler or os.environ.get(ENV_SCHEDULER) or None
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n < 1:
+        raise ConfigError(f"--workers {n}: expected an int >= 1")
+    k = spec.trial_kind()
+    data_id = data_identity(spec.data, k.flavour)
+    trials = spec.trials(data_id)
+    _prepare_out(out, resume)
+    header = {"kind": spec.kind, "spec": str(spec.path.resolve()), "data": str(spec.data),
+              "data_id": data_id, "options": spec.options, "metric": spec.metric,
+              "goal": spec.goal, "trials": len(trials)}
+    table = Table(out, spec.swept, tuple(k.metrics), header)
+    atomic.write_bytes(out / "spec.toml", spec.path.read_bytes())
+    finished = table.finished() if resume else {}
+    todo = []
+    for t in trials:
+        old = finished.get(t.key)
+        if old is None:
+            todo.append(t)
+        else:
+            table.rows[t.index] = Row(t.index, t.key, t.seed, t.values, "ok", old.metrics, "",
+                                      old.wall_s, old.worker)
+    table.write()
+    bar = tqdm(total=len(trials), initial=len(trials) - len(todo), disable=not progress,
+               unit="trial", desc="sweep", file=sys.stderr)
+
+    def task(t: Trial) -> tuple[Any, ...]:
+        return (spec.kind, str(spec.data), data_id, spec.options, t.values, t.seed,
+                str(out / "trials" / t.key))
+
+    def done(t: Trial, res: dict[str, Any]) -> None:
+        table.add(Row(t.index, t.key, t.seed, t.values, res["status"], res["metrics"],
+                      res["error"], res["wall_s"], res["worker"]))
+        bar.update(1)
+
+    link = None
+    with bar:
+        if n == 1 and scheduler is None:
+            backend = "in-process"
+            for t in todo:
+                done(t, run_trial(*task(t), clock=clock))
+        else:
+            with dask_client(scheduler, n, dashboard) as client:
+                backend = f"dask {client.scheduler.address}"
+                link = client.dashboard_link if dashboard else None
+                if todo:
+                    _submit_all(client, todo, task, done)
+    ranked = table.ranked(spec.metric, spec.goal)
+    best = ranked[0] if ranked else None
+    _keep_best(out, best)
+    summary = table.summary(spec.metric, spec.goal)
+    atomic.write_bytes(out / "summary.md", summary.encode())
+    plot = table.plot(out / "metric_vs_settings.png", spec.metric)
+    return SweepResult(table, len(todo), len(trials) - len(todo), backend, best, summary, plot,
+                       link)
