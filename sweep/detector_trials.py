@@ -61,7 +61,8 @@ class DetectorKind(TrialKind):
         return {"otsu": (OtsuSettings, DEFAULT_OTSU_SETTINGS),
                 "hold": (HoldSettings, DEFAULT_OTSU_SETTINGS.hold)}
 
-    def build(self, values: dict[str, Value], seed: int) -> dict[str, Any]:
+    def build(self, values: dict[str, Value], seed: int,
+              options: dict[str, Any]) -> dict[str, Any]:
         from pluto.runtime.otsu import DEFAULT_OTSU_SETTINGS
 
         hold = dataclasses.replace(DEFAULT_OTSU_SETTINGS.hold, **split_values(values, "hold"))
@@ -83,7 +84,7 @@ class DetectorKind(TrialKind):
         from pluto.evaluation import metrics
         from pluto.evaluation.detectors import run_otsu
 
-        settings = self.build(values, seed)["otsu"]
+        settings = self.build(values, seed, options)["otsu"]
         rows, labels = [], {}
         for s in _subjects(str(data_root), options["split"], data_id):
             y = run_otsu(s.inertial.t_s, s.inertial.values[:, :3], settings)
@@ -92,7 +93,7 @@ class DetectorKind(TrialKind):
                          metrics.temporal(s.inertial.t_s, s.motion, y)))
         np.savez_compressed(artefacts / "labels.npz", **labels)
         (artefacts / "settings.json").write_text(
-            json.dumps(self.resolved(values, seed), indent=1, sort_keys=True) + "\n")
+            json.dumps(self.resolved(values, seed, options), indent=1, sort_keys=True) + "\n")
         return {
             "accuracy": float(np.mean([c.accuracy for c, _ in rows])),
             "precision": float(np.mean([c.precision for c, _ in rows])),

@@ -25,17 +25,19 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from pluto.recordings import atomic
 from pluto.runtime.errors import ConfigError, LinkError, PlutoError
+from pluto.sweep.kinds import TrialKind
 from pluto.sweep.spec import SweepSpec, Trial, data_identity
 from pluto.sweep.table import Row, Table
 
@@ -92,6 +94,15 @@ def run_trial(kind_name: str, data_root: str, data_id: str, options: dict[str, A
     return {**out, "wall_s": round(clock() - start, 6), "worker": _worker_name()}
 
 
+def _probe(address: str) -> None:
+    """Fail at once (OSError) if a ``tcp://HOST:PORT`` address refuses connections."""
+    from distributed.comm import get_address_host_port, parse_address
+
+    if parse_address(address)[0] == "tcp":
+        host, port = get_address_host_port(address)
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+
+
 @contextmanager
 def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterator[Any]:
     """A ``distributed.Client`` on ``scheduler`` or on a new ``LocalCluster`` (127.0.0.1).
@@ -108,6 +119,7 @@ def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterato
                           "(pip install -e '.[sweep]') or --workers 1") from None
     if scheduler is not None:
         try:
+            _probe(scheduler)
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise LinkError(f"--scheduler {scheduler}: cannot reach the Dask scheduler "
@@ -116,9 +128,12 @@ def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterato
         with client:
             yield client
         return
+    # the scheduler's HTTP server (health routes; the dashboard only if asked) on a free
+    # loopback port, never the fixed 8787 another cluster on the machine may hold
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address="127.0.0.1:0" if dashboard
-                           else None, silence_logs=logging.ERROR)
+                           host="127.0.0.1", silence_logs=logging.ERROR,
+                           scheduler_kwargs={"dashboard": dashboard,
+                                             "dashboard_address": "127.0.0.1:0"})
     with cluster, Client(cluster) as client:
         yield client
 
@@ -181,6 +196,28 @@ def _keep_best(out: Path, best: Row | None) -> None:
     shutil.rmtree(trials, ignore_errors=True)
 
 
+def _start_table(spec: SweepSpec, out: Path, k: TrialKind, data_id: str, trials: list[Trial],
+                 resume: bool) -> tuple[Table, list[Trial]]:
+    """The table of ``out`` with the finished rows of an earlier run (``resume``) and the
+    trials still to run; writes spec.toml and the table."""
+    header = {"kind": spec.kind, "spec": str(spec.path.resolve()), "data": str(spec.data),
+              "data_id": data_id, "options": spec.options, "metric": spec.metric,
+              "goal": spec.goal, "trials": len(trials)}
+    table = Table(out, spec.swept, tuple(k.metrics), header)
+    finished = table.finished() if resume else {}
+    atomic.write_bytes(out / "spec.toml", spec.path.read_bytes())
+    todo = []
+    for t in trials:
+        old = finished.get(t.key)
+        if old is None:
+            todo.append(t)
+        else:
+            table.rows[t.index] = Row(t.index, t.key, t.seed, t.values, "ok", old.metrics, "",
+                                      old.wall_s, old.worker)
+    table.write()
+    return table, todo
+
+
 def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, dashboard: bool = False,
               progress: bool = False, clock: Clock = time.perf_counter) -> SweepResult:
@@ -201,46 +238,36 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None,
     k = spec.trial_kind()
     data_id = data_identity(spec.data, k.flavour)
     trials = spec.trials(data_id)
-    _prepare_out(out, resume)
-    header = {"kind": spec.kind, "spec": str(spec.path.resolve()), "data": str(spec.data),
-              "data_id": data_id, "options": spec.options, "metric": spec.metric,
-              "goal": spec.goal, "trials": len(trials)}
-    table = Table(out, spec.swept, tuple(k.metrics), header)
-    atomic.write_bytes(out / "spec.toml", spec.path.read_bytes())
-    finished = table.finished() if resume else {}
-    todo = []
-    for t in trials:
-        old = finished.get(t.key)
-        if old is None:
-            todo.append(t)
-        else:
-            table.rows[t.index] = Row(t.index, t.key, t.seed, t.values, "ok", old.metrics, "",
-                                      old.wall_s, old.worker)
-    table.write()
-    bar = tqdm(total=len(trials), initial=len(trials) - len(todo), disable=not progress,
-               unit="trial", desc="sweep", file=sys.stderr)
+    if out.is_dir() and any(out.iterdir()) and not resume:
+        _prepare_out(out, resume)  # refuse before starting a cluster
+    with ExitStack() as stack:
+        client = None
+        if n > 1 or scheduler is not None:
+            client = stack.enter_context(dask_client(scheduler, n, dashboard))
+        _prepare_out(out, resume)
+        table, todo = _start_table(spec, out, k, data_id, trials, resume)
+        bar = stack.enter_context(tqdm(total=len(trials), initial=len(trials) - len(todo),
+                                       disable=not progress, unit="trial", desc="sweep",
+                                       file=sys.stderr))
 
-    def task(t: Trial) -> tuple[Any, ...]:
-        return (spec.kind, str(spec.data), data_id, spec.options, t.values, t.seed,
-                str(out / "trials" / t.key))
+        def task(t: Trial) -> tuple[Any, ...]:
+            return (spec.kind, str(spec.data), data_id, spec.options, t.values, t.seed,
+                    str(out / "trials" / t.key))
 
-    def done(t: Trial, res: dict[str, Any]) -> None:
-        table.add(Row(t.index, t.key, t.seed, t.values, res["status"], res["metrics"],
-                      res["error"], res["wall_s"], res["worker"]))
-        bar.update(1)
+        def done(t: Trial, res: dict[str, Any]) -> None:
+            table.add(Row(t.index, t.key, t.seed, t.values, res["status"], res["metrics"],
+                          res["error"], res["wall_s"], res["worker"]))
+            bar.update(1)
 
-    link = None
-    with bar:
-        if n == 1 and scheduler is None:
-            backend = "in-process"
+        if client is None:
+            backend, link = "in-process", None
             for t in todo:
                 done(t, run_trial(*task(t), clock=clock))
         else:
-            with dask_client(scheduler, n, dashboard) as client:
-                backend = f"dask {client.scheduler.address}"
-                link = client.dashboard_link if dashboard else None
-                if todo:
-                    _submit_all(client, todo, task, done)
+            backend = f"dask {client.scheduler.address}"
+            link = client.dashboard_link if dashboard else None
+            if todo:
+                _submit_all(client, todo, task, done)
     ranked = table.ranked(spec.metric, spec.goal)
     best = ranked[0] if ranked else None
     _keep_best(out, best)

@@ -50,11 +50,14 @@ class TrialKind(ABC):
       Fields whose type is not a scalar (or a tuple of ints) cannot be swept.
     * ``metrics``: metric name → ``"max"`` or ``"min"`` (the better direction), in table order.
     * ``options``: the kind's top-level spec keys (e.g. ``split``), not swept.
-    * ``flavour``: the dataset flavour (``"md"``) whose files make the data's identity.
+    * ``flavour``: the dataset flavour (``"md"``) whose files make the data's identity
+      (``None``: the whole dataset root).
+    * ``reserved``: fields set by the sweep itself (the trial's seed), never by the spec.
     """
 
     name: ClassVar[str]
-    flavour: ClassVar[str] = "md"
+    flavour: ClassVar[str | None] = "md"
+    reserved: ClassVar[frozenset[str]] = frozenset()
     metrics: ClassVar[dict[str, str]]
     options: ClassVar[dict[str, Option]] = {}
 
@@ -63,7 +66,8 @@ class TrialKind(ABC):
         """Prefix → (settings dataclass, default instance)."""
 
     @abstractmethod
-    def build(self, values: dict[str, Value], seed: int) -> dict[str, Any]:
+    def build(self, values: dict[str, Value], seed: int,
+              options: dict[str, Any]) -> dict[str, Any]:
         """The settings objects of one trial (raises :class:`ConfigError` out of range)."""
 
     @abstractmethod
@@ -83,7 +87,7 @@ class TrialKind(ABC):
         out: dict[str, type] = {}
         for prefix, (cls, _) in self.namespaces().items():
             for fname, ftype in typing.get_type_hints(cls).items():
-                if _sweepable(ftype):
+                if _sweepable(ftype) and f"{prefix}.{fname}" not in self.reserved:
                     out[f"{prefix}.{fname}"] = ftype
         return out
 
@@ -97,12 +101,13 @@ class TrialKind(ABC):
         return names[name]
 
     def coerce(self, name: str, value: object, where: str) -> Value:
-        """``value`` as the type of setting ``name``; raises :class:`ConfigError` naming ``where``."""
+        """``value`` as the type of setting ``name``; raises :class:`ConfigError` (``where``)."""
         return coerce_value(value, self.setting_type(name, where), f"{where} {name}")
 
-    def resolved(self, values: dict[str, Value], seed: int) -> dict[str, Any]:
+    def resolved(self, values: dict[str, Value], seed: int,
+                 options: dict[str, Any]) -> dict[str, Any]:
         """The full settings of a trial as plain data (defaults filled in), for its key."""
-        return {k: _plain(v) for k, v in sorted(self.build(values, seed).items())}
+        return {k: _plain(v) for k, v in sorted(self.build(values, seed, options).items())}
 
 
 def split_values(values: dict[str, Value], prefix: str) -> dict[str, Value]:

@@ -91,7 +91,7 @@ class SweepSpec:
         for i, (point, seed) in enumerate(itertools.product(self.points, self.seeds)):
             values = {**self.fixed, **point}
             ident = {"kind": self.kind, "options": self.options, "seed": seed, "data": data_id,
-                     "settings": k.resolved(values, seed)}
+                     "settings": k.resolved(values, seed, self.options)}
             key = hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
             out.append(Trial(i, values, seed, key))
         return out
@@ -220,20 +220,20 @@ def load(path: Path) -> SweepSpec:
     for i, point in enumerate(points):
         for seed in seeds:
             try:
-                k.build({**fixed, **point}, seed)
+                k.build({**fixed, **point}, seed, options)
             except PlutoError as exc:
                 raise ConfigError(f"{where}: point {i} {point}: {exc}") from None
     return SweepSpec(path, name, root, options, seeds, metric, k.metrics[metric], fixed, swept,
                      tuple(points))
 
 
-def data_identity(root: Path, flavour: str) -> str:
+def data_identity(root: Path, flavour: str | None) -> str:
     """SHA-256 over the relative paths and contents of the data files a kind reads.
 
     Hidden files and folders (atomic temporaries) are skipped; the files of
     ``root/flavour`` if that folder exists, else every file under ``root``.
     """
-    base = root / flavour if (root / flavour).is_dir() else root
+    base = root / flavour if flavour and (root / flavour).is_dir() else root
     h = hashlib.sha256()
     for p in sorted(base.rglob("*")):
         rel = p.relative_to(base)

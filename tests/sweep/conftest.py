@@ -1,0 +1,33 @@
+"""Sweep fixtures: a 8-trial Otsu spec over the default set's test subject (≈ 0.25 s a trial)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+GRID = """
+kind = "detector"
+data = "{data}"
+split = "test"
+metric = "accuracy"
+
+[grid]
+"otsu.min_threshold_m_s2" = [0.1, 0.2]
+"otsu.overflow" = ["ignore", "last_bin"]
+"hold.still_hold_us" = [100000, 200000]
+"""
+
+
+def write_spec(folder: Path, data: Path, text: str = GRID) -> Path:
+    """Write a spec whose ``data`` is ``data`` (absolute) into ``folder``/spec.toml."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "spec.toml"
+    path.write_text(text.replace("{data}", str(data)))
+    return path
+
+
+@pytest.fixture(scope="session")
+def otsu_spec(default_set: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The 8-trial spec file (one per session, so every backend runs the same file)."""
+    return write_spec(tmp_path_factory.mktemp("sweep_spec"), default_set)
