@@ -85,7 +85,8 @@ class DetectorKind(TrialKind):
         from pluto.evaluation.detectors import run_otsu
 
         settings = self.build(values, seed, options)["otsu"]
-        rows, labels = [], {}
+        rows = []
+        labels: dict[str, Any] = {}  # subject → int8 labels [N]
         for s in _subjects(str(data_root), options["split"], data_id):
             y = run_otsu(s.inertial.t_s, s.inertial.values[:, :3], settings)
             labels[s.name] = y

@@ -23,6 +23,7 @@ exhausted. Rows reach :class:`~pluto.sweep.table.Table` as trials finish.
 
 from __future__ import annotations
 
+import importlib
 import os
 import shutil
 import socket
@@ -96,7 +97,7 @@ def run_trial(kind_name: str, data_root: str, data_id: str, options: dict[str, A
 
 def _probe(address: str) -> None:
     """Fail at once (OSError) if a ``tcp://HOST:PORT`` address refuses connections."""
-    from distributed.comm import get_address_host_port, parse_address
+    from distributed.comm.addressing import get_address_host_port, parse_address
 
     if parse_address(address)[0] == "tcp":
         host, port = get_address_host_port(address)
@@ -113,14 +114,14 @@ def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterato
     try:
         import logging
 
-        from distributed import Client, LocalCluster
+        dd: Any = importlib.import_module("distributed")  # untyped
     except ImportError:
         raise ConfigError("Dask distributed is not installed; expected the 'sweep' extra "
                           "(pip install -e '.[sweep]') or --workers 1") from None
     if scheduler is not None:
         try:
             _probe(scheduler)
-            client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+            client = dd.Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise LinkError(f"--scheduler {scheduler}: cannot reach the Dask scheduler "
                             f"({_one_line(exc)}); expected a running `dask scheduler`, "
@@ -130,23 +131,24 @@ def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterato
         return
     # the scheduler's HTTP server (health routes; the dashboard only if asked) on a free
     # loopback port, never the fixed 8787 another cluster on the machine may hold
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+    cluster = dd.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            host="127.0.0.1", silence_logs=logging.ERROR,
                            scheduler_kwargs={"dashboard": dashboard,
                                              "dashboard_address": "127.0.0.1:0"})
-    with cluster, Client(cluster) as client:
+    with cluster, dd.Client(cluster) as client:
         yield client
 
 
-def _submit_all(client: Any, todo: list[Trial], task: Callable[[Trial], tuple[Any, ...]],
-                done: Callable[[Trial, dict[str, Any]], None]) -> None:
-    from distributed import as_completed
+TaskArgs = tuple[str, str, str, dict[str, Any], dict[str, Any], int, str]
 
+
+def _submit_all(client: Any, todo: list[Trial], task: Callable[[Trial], TaskArgs],
+                done: Callable[[Trial, dict[str, Any]], None]) -> None:
+    ac: Any = importlib.import_module("distributed").as_completed()
     nonce = uuid.uuid4().hex[:8]
     threads = sum(client.nthreads().values()) or 1
     queue = iter(todo)
     futures: dict[str, Trial] = {}
-    ac = as_completed()
 
     def submit_next() -> None:
         t = next(queue, None)
@@ -250,7 +252,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int | None = None,
                                        disable=not progress, unit="trial", desc="sweep",
                                        file=sys.stderr))
 
-        def task(t: Trial) -> tuple[Any, ...]:
+        def task(t: Trial) -> TaskArgs:
             return (spec.kind, str(spec.data), data_id, spec.options, t.values, t.seed,
                     str(out / "trials" / t.key))
 

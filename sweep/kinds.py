@@ -110,7 +110,7 @@ class TrialKind(ABC):
         return {k: _plain(v) for k, v in sorted(self.build(values, seed, options).items())}
 
 
-def split_values(values: dict[str, Value], prefix: str) -> dict[str, Value]:
+def split_values(values: dict[str, Value], prefix: str) -> dict[str, Any]:
     """The fields of one namespace: ``{"otsu.bins": 64}`` → ``{"bins": 64}`` for ``otsu``."""
     return {k.split(".", 1)[1]: v for k, v in values.items() if k.split(".", 1)[0] == prefix}
 

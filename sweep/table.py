@@ -169,4 +169,4 @@ class Table:
 
 
 def _fmt(v: float | None) -> str:
-    return "—" if v is None else f"{v:.4f}"
+    return "—" if v is None else f"{v:.4g}"

@@ -1,0 +1,89 @@
+"""Sweep engine speed (issue 13): the same Otsu-settings sweep with 1 and 2 workers, one run.
+
+The 16-trial grid of ``bench/otsu_settings.py`` (overflow rule × threshold
+floor × memory) as a ``detector`` sweep over the *train* subjects of a dataset,
+run in one process in-process (``--workers 1``) and on a 2-process
+``LocalCluster`` (127.0.0.1); the cluster's start-up alone is timed first.
+Prints, per backend: wall time, the sum of the trials' own wall times, the
+speed-up over in-process, the one-off cost (the same command again with
+``--resume`` and nothing left to run: cluster start and stop, hashing the
+data, the summary and plot) and the per-trial engine overhead
+
+    ((wall − one-off) × workers − Σ trial wall) / trials
+
+(worker time not spent inside a trial: submission, scheduling, result
+transfer, the table rewrite after each trial, and idle workers at the tail).
+Also checks that the two results tables agree (wall times and workers aside).
+
+    .venv/bin/python bench/sweep_speed.py --data DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from pluto.sweep import engine, spec
+
+GRID = """kind = "detector"
+data = "{data}"
+split = "{split}"
+metric = "accuracy"
+
+[grid]
+"otsu.overflow" = ["last_bin", "ignore"]
+"otsu.min_threshold_m_s2" = [0.0, 0.1, 0.2, 0.3]
+"otsu.memory_samples" = [15000, 60000]
+"""
+
+
+def _stable(result: engine.SweepResult) -> list[tuple[object, ...]]:
+    return [(r.trial, r.key, r.status, tuple(sorted(r.metrics.items())))
+            for r in result.table.sorted_rows()]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--data", type=Path, required=True, help="dataset root (md/train)")
+    ap.add_argument("--split", default="train", choices=["train", "test", "all"])
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="sweep_speed_") as tmp:
+        path = Path(tmp) / "spec.toml"
+        path.write_text(GRID.replace("{data}", str(args.data.resolve()))
+                        .replace("{split}", args.split))
+        s = spec.load(path)
+        n = len(s.points) * len(s.seeds)
+        print(f"data: {args.data} ({args.split} split), {n} trials, load average "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        runs = []
+        for label, workers in (("in-process (--workers 1)", 1), ("LocalCluster, 2 workers", 2)):
+            out = Path(tmp) / f"w{workers}"
+            t0 = time.perf_counter()
+            r = engine.run_sweep(s, out, workers=workers)
+            wall = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            engine.run_sweep(s, out, workers=workers, resume=True)
+            fixed = time.perf_counter() - t0
+            busy = sum(row.wall_s for row in r.table.rows.values())
+            overhead = ((wall - fixed) * workers - busy) / n
+            runs.append((label, wall, fixed, busy, overhead, r))
+        base = runs[0][1]
+        print("| backend | wall s | one-off s | Σ trial wall s | mean trial s | speed-up | "
+              "engine overhead per trial ms |")
+        print("|---|---|---|---|---|---|---|")
+        for label, wall, fixed, busy, overhead, _ in runs:
+            print(f"| {label} | {wall:.2f} | {fixed:.2f} | {busy:.2f} | {busy / n:.3f} | "
+                  f"{base / wall:.2f}× | {overhead * 1e3:.0f} |")
+        same = _stable(runs[0][5]) == _stable(runs[1][5])
+        print(f"results tables identical (wall time, worker aside): {same}")
+        best = runs[0][5].best
+        if best is not None:
+            print(f"best: trial {best.trial} {best.settings} accuracy "
+                  f"{best.metrics['accuracy']:.4f}")
+
+
+if __name__ == "__main__":
+    main()
