@@ -14,7 +14,8 @@ def add(sub: Any) -> None:
     p.add_argument("spec", type=Path, help="sweep spec (TOML; see pluto/sweep/spec.py)")
     p.add_argument("--out", type=Path, required=True, help="sweep folder (results, best trial)")
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: the cores; 1 = in-process, no Dask)")
+                   help="local worker processes (default: the cores; 1 = in-process, no "
+                   "Dask; ignored with --scheduler)")
     p.add_argument("--scheduler", default=None,
                    help="join this Dask scheduler, e.g. tcp://127.0.0.1:8786 "
                    "(default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
@@ -27,9 +28,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from pluto.sweep import engine, spec
 
     s = spec.load(args.spec)
-    r = engine.run_sweep(s, args.out, workers=args.workers, scheduler=args.scheduler,
-                         resume=args.resume, dashboard=args.dashboard,
-                         progress=sys.stderr.isatty())
+    try:
+        r = engine.run_sweep(s, args.out, workers=args.workers, scheduler=args.scheduler,
+                             resume=args.resume, dashboard=args.dashboard,
+                             progress=sys.stderr.isatty())
+    except KeyboardInterrupt:
+        print(f"pluto: interrupted; the finished trials are in {args.out}/results.csv "
+              "(--resume runs the rest)", file=sys.stderr)
+        return 130
     if r.dashboard:
         print(f"dashboard: {r.dashboard}")
     failed = sum(row.status != "ok" for row in r.table.rows.values())

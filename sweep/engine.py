@@ -24,6 +24,7 @@ exhausted. Rows reach :class:`~pluto.sweep.table.Table` as trials finish.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import shutil
 import socket
@@ -185,16 +186,23 @@ def _prepare_out(out: Path, resume: bool) -> None:
 
 
 def _keep_best(out: Path, best: Row | None) -> None:
+    """Move the best trial's folder to ``out/best`` (with its row) and drop the others.
+
+    A best trial whose folder is gone (kept as ``best/`` by an earlier run of
+    this sweep) leaves ``best/`` as it is.
+    """
     trials, dest = out / "trials", out / "best"
     if best is not None and (trials / best.key).is_dir():
+        row = {"trial": best.trial, "key": best.key, "seed": best.seed,
+               "settings": {k: list(v) if isinstance(v, tuple) else v
+                            for k, v in best.settings.items()}, "metrics": best.metrics}
+        atomic.write_bytes(trials / best.key / "row.json",
+                           (json.dumps(row, indent=1) + "\n").encode())
         old = out / f".best.old-{os.getpid()}"
         if dest.exists():
             os.replace(dest, old)
         os.replace(trials / best.key, dest)
         shutil.rmtree(old, ignore_errors=True)
-    if best is not None and dest.is_dir():
-        atomic.write_bytes(dest / "row.json", (
-            f'{{"trial": {best.trial}, "key": "{best.key}", "seed": {best.seed}}}\n').encode())
     shutil.rmtree(trials, ignore_errors=True)
 
 

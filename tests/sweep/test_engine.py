@@ -134,6 +134,7 @@ def test_same_table_in_process_local_cluster_and_real_cluster(
     assert (remote / "best" / "labels.npz").is_file() and not (remote / "trials").exists()
     ref_best = json.loads((reference / "best" / "row.json").read_text())
     assert json.loads((remote / "best" / "row.json").read_text()) == ref_best
+    assert ref_best["metrics"] == rows(reference)[ref_best["trial"]]["metrics"]
 
 
 def test_worker_killed_mid_sweep(reference: Path, otsu_spec: Path, cluster: Cluster,
@@ -144,13 +145,18 @@ def test_worker_killed_mid_sweep(reference: Path, otsu_spec: Path, cluster: Clus
     sweep = subprocess.Popen([*PLUTO, "sweep", str(otsu_spec), "--out", str(out),
                               "--scheduler", cluster.address], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
-    wait_for(lambda: any(r["worker"] == "w3" for r in rows(out)) or sweep.poll() is not None,
-             120, "a trial finished on w3")
-    os.killpg(victim.pid, signal.SIGKILL)
-    before = rows(out)
-    assert sweep.poll() is None, "the sweep ended before the worker could be killed"
-    assert len(before) < 8
-    _, stderr = sweep.communicate(timeout=300)
+    try:
+        wait_for(lambda: any(r["worker"] == "w3" for r in rows(out))
+                 or sweep.poll() is not None, 120, "a trial finished on w3")
+        os.killpg(victim.pid, signal.SIGKILL)
+        before = rows(out)
+        assert sweep.poll() is None, "the sweep ended before the worker could be killed"
+        assert len(before) < 8
+        _, stderr = sweep.communicate(timeout=300)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+            sweep.wait()
     assert sweep.returncode == 0, stderr
     after = {r["trial"]: r for r in rows(out)}
     assert sorted(after) == list(range(8))
@@ -168,9 +174,12 @@ def test_resume_runs_only_the_missing_trials(reference: Path, otsu_spec: Path,
     out = tmp_path / "interrupted"
     p = subprocess.Popen([*PLUTO, "sweep", str(otsu_spec), "--out", str(out), "--workers", "1"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    wait_for(lambda: len(rows(out)) >= 3 or p.poll() is not None, 120, "three finished trials")
-    p.kill()
-    p.wait()
+    try:
+        wait_for(lambda: len(rows(out)) >= 3 or p.poll() is not None, 120,
+                 "three finished trials")
+    finally:
+        p.kill()
+        p.wait()
     before = rows(out)
     assert 3 <= len(before) < 8
     r = engine.run_sweep(spec.load(otsu_spec), out, workers=1, resume=True)
