@@ -41,6 +41,16 @@ def rows(out: Path) -> list[dict[str, Any]]:
     return json.loads(path.read_text())["rows"] if path.is_file() else []
 
 
+def listening_hosts(pids: list[int]) -> set[str]:
+    """The IP addresses that these processes and their children listen on."""
+    import psutil  # a dependency of distributed
+
+    procs = [psutil.Process(p) for p in pids]
+    procs += [c for p in list(procs) for c in p.children(recursive=True)]
+    return {c.laddr.ip for p in procs for c in p.net_connections("inet")
+            if c.status == psutil.CONN_LISTEN}
+
+
 def wait_for(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while not pred():
@@ -64,8 +74,10 @@ class Cluster:
     def __init__(self, folder: Path) -> None:
         self.folder, self.procs = folder, {}
         file = folder / "scheduler.json"
+        # --dashboard-address: the HTTP server (health routes) binds 0.0.0.0 without it
         self._start("scheduler", [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0",
-                                  "--no-dashboard", "--scheduler-file", file])
+                                  "--no-dashboard", "--dashboard-address", "127.0.0.1:0",
+                                  "--scheduler-file", file])
         wait_for(file.is_file, 60, "the scheduler file")
         wait_for(lambda: "address" in file.read_text(), 10, "the scheduler address")
         self.address: str = json.loads(file.read_text())["address"]
@@ -80,7 +92,8 @@ class Cluster:
 
     def worker(self, name: str) -> subprocess.Popen[bytes]:
         return self._start(name, [DASK, "worker", self.address, "--name", name, "--nthreads",
-                                  "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard"])
+                                  "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard",
+                                  "--dashboard-address", "127.0.0.1:0"])
 
     def wait_workers(self, names: set[str]) -> None:
         from distributed import Client
@@ -91,6 +104,7 @@ class Cluster:
                 return {str(w["name"]) for w in info.values()} >= names
             wait_for(there, 60, f"workers {sorted(names)}")
             assert all(a.startswith(LOOPBACK) for a in c.scheduler_info(n_workers=-1)["workers"])
+        assert listening_hosts([p.pid for p in self.procs.values()]) == {"127.0.0.1"}
 
     def stop(self) -> None:
         for p in self.procs.values():
@@ -135,6 +149,12 @@ def test_same_table_in_process_local_cluster_and_real_cluster(
     ref_best = json.loads((reference / "best" / "row.json").read_text())
     assert json.loads((remote / "best" / "row.json").read_text()) == ref_best
     assert ref_best["metrics"] == rows(reference)[ref_best["trial"]]["metrics"]
+
+
+def test_local_cluster_listens_on_loopback_only() -> None:
+    with engine.dask_client(None, 2, dashboard=False) as client:
+        assert client.scheduler.address.startswith(LOOPBACK)
+        assert listening_hosts([os.getpid()]) == {"127.0.0.1"}
 
 
 def test_worker_killed_mid_sweep(reference: Path, otsu_spec: Path, cluster: Cluster,
