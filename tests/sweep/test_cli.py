@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -74,3 +76,16 @@ def test_scheduler_address_from_the_environment(
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
     err = capfd.readouterr().err
     assert err.count("\n") == 1 and f"--scheduler {address}: cannot reach" in err
+
+
+def test_one_worker_runs_in_process_without_importing_dask(tmp_path: Path,
+                                                           small_set: Path) -> None:
+    spec = write_spec(tmp_path, small_set, HEAD + '[grid]\n"otsu.bins" = [64]\n')
+    code = ("import sys; from pluto.cli import main; "
+            f"rc = main(['sweep', {str(spec)!r}, '--out', {str(tmp_path / 'out')!r}, "
+            "'--workers', '1']); "
+            "assert rc == 0 and 'distributed' not in sys.modules and 'dask' not in sys.modules")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "on in-process" in done.stdout

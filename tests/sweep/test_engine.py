@@ -224,11 +224,15 @@ def test_failed_trial_is_recorded_and_the_sweep_goes_on(
         return real(t_s, accel, settings)
 
     monkeypatch.setattr(detectors, "run_otsu", flaky)
+    from pluto.sweep.detector_trials import _subjects
+
+    _subjects.cache_clear()
     path = tmp_path / "spec.toml"
     path.write_text(f'kind = "detector"\ndata = "{small_set}"\nsplit = "all"\n[grid]\n'
                     '"otsu.overflow" = ["ignore", "last_bin"]\n"otsu.bins" = [64, 128]\n')
     out = tmp_path / "out"
     r = engine.run_sweep(spec.load(path), out, workers=1)
+    assert _subjects.cache_info().misses == 1  # the recordings are read once, not per trial
     status = [row.status for row in r.table.sorted_rows()]
     assert status == ["ok", "ok", "failed", "failed"]
     assert r.table.rows[2].error == "RuntimeError: injected failure"
