@@ -55,6 +55,8 @@ def main() -> None:
         path.write_text(GRID.replace("{data}", str(args.data.resolve()))
                         .replace("{split}", args.split))
         s = spec.load(path)
+        import distributed  # noqa: F401  (warm imports: not charged to either backend's run)
+        import matplotlib.pyplot  # noqa: F401
         n = len(s.points) * len(s.seeds)
         print(f"data: {args.data} ({args.split} split), {n} trials, load average "
               f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
