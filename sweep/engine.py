@@ -46,6 +46,7 @@ from pluto.sweep.table import Row, Table
 Clock = Callable[[], float]
 ENV_SCHEDULER = "DASK_SCHEDULER_ADDRESS"
 CONNECT_TIMEOUT_S = 5
+WORKER_WAIT_S = 60
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,13 @@ def dask_client(scheduler: str | None, workers: int, dashboard: bool) -> Iterato
                             f"({_one_line(exc)}); expected a running `dask scheduler`, "
                             "e.g. tcp://127.0.0.1:8786") from None
         with client:
+            if not client.nthreads():
+                try:
+                    client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+                except TimeoutError:
+                    raise LinkError(f"--scheduler {scheduler}: no worker joined within "
+                                    f"{WORKER_WAIT_S} s; expected `dask worker {scheduler}` "
+                                    "processes") from None
             yield client
         return
     # the scheduler's HTTP server (health routes; the dashboard only if asked) on a free
