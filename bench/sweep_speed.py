@@ -13,7 +13,11 @@ data, the summary and plot) and the per-trial engine overhead
 
 (worker time not spent inside a trial: submission, scheduling, result
 transfer, the table rewrite after each trial, and idle workers at the tail).
-Also checks that the two results tables agree (wall times and workers aside).
+Also checks that the two results tables agree (wall times and workers aside),
+and first measures what the machine can give two processes right now: the
+same pure-Python loop run by one process, then by two at once (capacity =
+2 × one-process time / two-process time; 2.0 on an idle 2-core machine). On
+a shared machine the sweep's speed-up cannot exceed that.
 
     .venv/bin/python bench/sweep_speed.py --data DIR
 """
@@ -40,6 +44,28 @@ metric = "accuracy"
 """
 
 
+def _spin(n: int) -> float:
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i % 7
+    return time.perf_counter() - t0
+
+
+def capacity(n: int = 20_000_000) -> float:
+    """2 × (one process's loop time) / (wall time of two processes running it at once)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(2) as pool:
+        pool.map(_spin, [1000, 1000])  # start both before timing
+        one = pool.apply(_spin, (n,))
+        t0 = time.perf_counter()
+        pool.map(_spin, [n, n], chunksize=1)
+        two = time.perf_counter() - t0
+    return 2.0 * one / two
+
+
 def _stable(result: engine.SweepResult) -> list[tuple[object, ...]]:
     return [(r.trial, r.key, r.status, tuple(sorted(r.metrics.items())))
             for r in result.table.sorted_rows()]
@@ -59,7 +85,8 @@ def main() -> None:
         import matplotlib.pyplot  # noqa: F401
         n = len(s.points) * len(s.seeds)
         print(f"data: {args.data} ({args.split} split), {n} trials, load average "
-              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; two-process capacity now "
+              f"{capacity():.2f}× one process")
         runs = []
         for label, workers in (("in-process (--workers 1)", 1), ("LocalCluster, 2 workers", 2)):
             out = Path(tmp) / f"w{workers}"
@@ -80,6 +107,8 @@ def main() -> None:
             print(f"| {label} | {wall:.2f} | {fixed:.2f} | {busy:.2f} | {busy / n:.3f} | "
                   f"{base / wall:.2f}× | {overhead * 1e3:.0f} |")
         same = _stable(runs[0][5]) == _stable(runs[1][5])
+        print(f"two-process capacity after the runs: {capacity():.2f}×; load average "
+              f"{os.getloadavg()[0]:.1f}")
         print(f"results tables identical (wall time, worker aside): {same}")
         best = runs[0][5].best
         if best is not None:
