@@ -11,7 +11,7 @@ from typing import Any
 def add(sub: Any) -> None:
     """Register ``pluto sweep`` on an ``argparse`` subparsers object."""
     p = sub.add_parser("sweep", help="trials over settings (TOML spec), locally or on Dask")
-    p.add_argument("spec", type=Path, help="sweep spec (TOML; see pluto/sweep/spec.py)")
+    p.add_argument("spec", type=Path, help="sweep spec (TOML; the format is in sweep/spec.py)")
     p.add_argument("--out", type=Path, required=True, help="sweep folder (results, best trial)")
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: the cores; 1 = in-process, no "
