@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pluto.runtime import bias_flash
 from pluto.runtime import detector as registry
 from pluto.runtime.ahrs import DEFAULT_AHRS_SETTINGS, Ahrs, AhrsSettings
 from pluto.runtime.detector import STILLNESS, Detector, WindowDetector
@@ -99,9 +100,9 @@ class FirmwareSettings:
 
     def __post_init__(self) -> None:
         device_stride(self.rate_hz, self.device_hz)  # raises ConfigError if it does not divide
-        if abs(self.preprocess.sample_rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
-            raise ConfigError(f"FirmwareSettings: preprocess.sample_rate_hz "
-                              f"{self.preprocess.sample_rate_hz} differs from rate_hz "
+        if abs(self.preprocess.rate_hz - self.rate_hz) > 1e-9 * self.rate_hz:
+            raise ConfigError(f"FirmwareSettings: preprocess.rate_hz "
+                              f"{self.preprocess.rate_hz} differs from rate_hz "
                               f"{self.rate_hz}; the high-pass is designed for the IMU rate")
         if not isinstance(self.detector, str) or not self.detector:
             raise ConfigError(f"FirmwareSettings.detector={self.detector!r}: expected a name")
@@ -254,7 +255,7 @@ class Firmware:
             self.jobs["blocks"] += 1
             if self.ahrs.absorb_block():
                 self.jobs["table_writes"] += 1
-                image = self.ahrs.table.to_bytes()
+                image = bias_flash.table_to_bytes(self.ahrs.table)
         mon = self.ahrs.monitor
         if mon is not None and mon.fit_pending:
             self.jobs["mag_fits"] += 1

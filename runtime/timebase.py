@@ -1,38 +1,58 @@
-"""Time on the device: the one place seconds become integer µs, rates are measured, and the
-IMU rate is divided into the detector cadence.
+"""Time on the device: the one conversion between seconds (``t_s``, recordings) and integer
+microseconds (``t_us``), the IMU rate, and the detector cadence.
 
-* :func:`seconds_to_us` / :func:`us_to_seconds` — the only s ↔ µs conversions
-  (configuration and file boundaries; never inside a per-sample step);
-* :func:`rate_hz` — the IMU rate of a timestamp column (median spacing);
-* :func:`device_stride` — samples between detector ticks; refuses a rate the
-  cadence does not divide (TLIO refuses the same for its update rate), since
-  rounding it would silently change the cadence.
+STYLE rule 4: time in the firmware is integers, converted from seconds once,
+at the boundary (reading a recording, building a configuration), never inside
+a step. Every such conversion goes through :func:`seconds_to_us` (round to the
+nearest microsecond, halves to even, like numpy's ``rint``) and back through
+:func:`us_to_seconds`; scalars give scalars, arrays give arrays.
+
+:func:`rate_hz` measures the IMU rate of a timestamp column (median spacing);
+:func:`device_stride` divides it into the detector cadence (:data:`DEVICE_HZ`)
+and refuses a rate the cadence does not divide (TLIO refuses the same for its
+update rate), since rounding would silently change the cadence.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pluto.runtime.errors import ConfigError
 
+US_PER_S = 1_000_000
+
 DEVICE_HZ = 10
 """The detector's cadence on the headset (paper §IV: 10 Hz)."""
 
-US_PER_S = 1_000_000
+
+@overload
+def seconds_to_us(t_s: float) -> int: ...
+@overload
+def seconds_to_us(t_s: NDArray[np.floating] | list[float]) -> NDArray[np.int64]: ...
+def seconds_to_us(t_s: float | ArrayLike) -> int | NDArray[np.int64]:
+    """Seconds → integer µs (nearest; ``[N]`` in, ``[N]`` int64 out).
+
+    Raises ValueError on NaN or inf (a timestamp that cannot be an integer).
+    """
+    a = np.asarray(t_s, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("seconds_to_us: expected finite times in seconds, got NaN or inf")
+    us = np.rint(a * US_PER_S).astype(np.int64)
+    return int(us) if us.ndim == 0 else us
 
 
-def seconds_to_us(t_s: ArrayLike) -> NDArray[np.int64]:
-    """Seconds → integer µs, rounded to nearest (an array, or a 0-d array for a scalar)."""
-    return np.rint(np.asarray(t_s, np.float64) * US_PER_S).astype(np.int64)
-
-
-def us_to_seconds(t_us: ArrayLike) -> NDArray[np.float64]:
-    """Integer µs → seconds (float64)."""
-    return np.asarray(t_us, np.float64) / US_PER_S
+@overload
+def us_to_seconds(t_us: int) -> float: ...
+@overload
+def us_to_seconds(t_us: NDArray[np.integer] | list[int]) -> NDArray[np.float64]: ...
+def us_to_seconds(t_us: int | ArrayLike) -> float | NDArray[np.float64]:
+    """Integer µs → seconds (float64; ``[N]`` in, ``[N]`` out)."""
+    s = np.asarray(t_us, dtype=np.float64) / US_PER_S
+    return float(s) if s.ndim == 0 else s
 
 
 def rate_hz(t_s: ArrayLike, what: str = "timestamps") -> float:
