@@ -1,4 +1,4 @@
-"""Sweep fixtures: a 8-trial Otsu spec over the default set's test subject (≈ 0.25 s a trial)."""
+"""Sweep fixtures: an 8-trial Otsu spec over the default set's test subject (each trial ≥ 0.1 s)."""
 
 from __future__ import annotations
 
