@@ -165,9 +165,18 @@ def test_worker_killed_mid_sweep(reference: Path, otsu_spec: Path, cluster: Clus
     sweep = subprocess.Popen([*PLUTO, "sweep", str(otsu_spec), "--out", str(out),
                               "--scheduler", cluster.address], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
+    from distributed import Client
+
     try:
-        wait_for(lambda: any(r["worker"] == "w3" for r in rows(out))
-                 or sweep.poll() is not None, 120, "a trial finished on w3")
+        with Client(cluster.address, timeout="30s") as c:
+            info = c.scheduler_info(n_workers=-1)["workers"]
+            w3 = next(a for a, w in info.items() if str(w["name"]) == "w3")
+
+            def w3_busy_after_a_finished_trial() -> bool:
+                return bool(rows(out)) and bool(c.processing(workers=[w3]).get(w3))
+
+            wait_for(lambda: sweep.poll() is not None or w3_busy_after_a_finished_trial(),
+                     120, "a finished trial while w3 holds one")
         os.killpg(victim.pid, signal.SIGKILL)
         before = rows(out)
         assert sweep.poll() is None, "the sweep ended before the worker could be killed"
