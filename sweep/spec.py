@@ -22,7 +22,7 @@
     # [random.space]
     # "otsu.min_threshold_m_s2" = { uniform = [0.0, 0.3] }
     # "otsu.memory_samples" = { int = [10000, 90000] }     # inclusive
-    # "train.lr" = { log_uniform = [1e-4, 1e-2] }
+    # "train.lr" = { log_uniform = [1e-4, 1e-2] }         # (a train spec)
     # "otsu.overflow" = { choice = ["ignore", "last_bin"] }
 
 Trial ``i`` is point ``i // len(seeds)`` with seed ``seeds[i % len(seeds)]``.
