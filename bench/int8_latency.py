@@ -59,10 +59,11 @@ def main() -> None:
     import torch
 
     from pluto.export import onnx_export, runs
+    from pluto.export.cost_model import model_report, write_report
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import QuantizeSettings, quantize_int8
-    from pluto.export.report import compare_with_ort, model_report, parity, write_report
     from pluto.export.train import train
+    from pluto.export.verification import compare_with_ort, parity
     from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
     from pluto.recordings.synth.generate import write_dataset
     from pluto.recordings.synth.profile import SynthSettings

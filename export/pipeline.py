@@ -77,9 +77,10 @@ def export_run(
 ) -> ExportSummary:
     """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
     from pluto.export import onnx_export, runs
+    from pluto.export.cost_model import model_report, write_report
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
-    from pluto.export.report import compare_with_ort, model_report, parity, write_report
+    from pluto.export.verification import compare_with_ort, parity
     from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)

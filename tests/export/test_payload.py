@@ -1,4 +1,4 @@
-"""The MCU payload bundle (``pluto.export.payload``) and the model report (``pluto.export.report``).
+"""The MCU payload bundle (``export.payload``) and the model report (``export.cost_model``).
 
 References: the runtime's own loader (the bundle must load back, and refuse
 any file that differs from its manifest), gcc (the C header must compile and
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pluto.export.cost_model import layer_costs, memory_plan, model_report, report_markdown
 from pluto.export.payload import c_header, write_bundle
-from pluto.export.report import layer_costs, memory_plan, model_report, report_markdown
 from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ModelArtifactError
 from pluto.runtime.int8 import Int8Interpreter

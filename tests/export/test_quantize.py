@@ -21,7 +21,7 @@ from pluto.export.quantize import (
     calibration_reader,
     quantize_int8,
 )
-from pluto.export.report import compare_with_ort, ort_logits, parity
+from pluto.export.verification import compare_with_ort, ort_logits, parity
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.int8 import Int8Interpreter
 
