@@ -9,6 +9,10 @@
   inference, the accuracies passed in, and **estimated** cycles per inference
   on each MCU profile (:func:`cycle_estimate`). :func:`report_markdown` renders it.
 
+:func:`measured_vs_planned` sets cycles measured on emulated cores (``pluto
+device-c``, :mod:`pluto.export.device_measure`) beside those estimates, with
+their ratio; the report shows them when present.
+
 The checks behind the accuracy and exactness figures live in
 :mod:`pluto.export.verification`.
 """
@@ -145,6 +149,27 @@ def cycle_estimate(payload: pf.Payload, profile: McuProfile) -> dict[str, int]:
             "load_at_10hz_permille": total * 10 * 1000 // profile.clock_hz}
 
 
+def measured_vs_planned(payload: pf.Payload, measured: Mapping[str, int],
+                        profiles: Iterable[McuProfile] | None = None) -> dict[str, Any]:
+    """Per profile whose core was measured: measured and planned cycles and their ratio.
+
+    ``measured`` maps core (``"cortex-m4"``, …) → cycles per inference. The plan
+    includes the float input quantisation and a context switch, which the
+    measured C call (on an already quantised window) does not.
+    """
+    rows: dict[str, Any] = {}
+    for p in (list(profiles) if profiles is not None else list(PROFILES.values())):
+        if p.core not in measured:
+            continue
+        planned = cycle_estimate(payload, p)["total"]
+        got = p.detector_cycles(planned, measured)
+        rows[p.name] = {"core": p.core, "clock_hz": p.clock_hz, "measured": got,
+                        "planned": planned, "ratio": got / planned,
+                        "time_us": p.cycles_to_us(got),
+                        "load_at_10hz_permille": got * 10 * 1000 // p.clock_hz}
+    return rows
+
+
 def model_report(payload: pf.Payload, *, accuracy: Mapping[str, Any] | None = None,
                  profiles: Iterable[McuProfile] | None = None,
                  exactness: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -223,6 +248,15 @@ def report_markdown(report: Mapping[str, Any]) -> str:
                    f" | {c['residual_adds']:,} | {c['input_output_conversion']:,} | "
                    f"{c['layer_overhead'] + c['context_switch']:,} | {c['total']:,} | "
                    f"{c['time_us']:,} | {c['load_at_10hz_permille'] / 10:.1f} % |")
+    if report.get("cycles_measured"):
+        out += ["", "## Measured cycles per inference (C runtime on emulated cores, zero wait "
+                "states; see device_c_cycles.json)", "",
+                "| MCU | core | measured | planned | measured / planned | µs | load @10 Hz |",
+                "|---|---|---:|---:|---:|---:|---:|"]
+        for name, m in report["cycles_measured"].items():
+            out.append(f"| {name} | {m['core']} | {m['measured']:,} | {m['planned']:,} | "
+                       f"{m['ratio']:.2f} | {m['time_us']:,} | "
+                       f"{m['load_at_10hz_permille'] / 10:.1f} % |")
     return "\n".join(out) + "\n"
 
 

@@ -15,10 +15,11 @@ ziglang cc``), one compiler for every target (:data:`TARGETS`):
 * ``cortex-m7`` — the same with ``-mcpu=cortex_m7``.
 
 Every build uses :data:`WARNING_FLAGS` (``-std=c99 -Wall -Wextra -Werror
--pedantic``) and :data:`OPT_FLAGS`; firmware images are linked with
-:data:`LINKER_SCRIPT` (code and constants in flash at 0x0800_0000, nothing in
-RAM: the runtime has no globals). A failed build raises :class:`BuildError`
-with the compiler's first lines.
+-pedantic``) and :data:`OPT_FLAGS`; firmware images are linked by zig's
+``ld.lld`` with :data:`LINKER_SCRIPT` (code and constants in flash at
+0x0800_0000, nothing in RAM: the runtime has no globals; no libc or
+compiler-rt is linked, so a helper call the compiler might emit fails the
+link). A failed build raises :class:`BuildError` with the compiler's first lines.
 """
 
 from __future__ import annotations
@@ -54,7 +55,6 @@ MEMORY {{ FLASH (rx) : ORIGIN = {FLASH_BASE:#x}, LENGTH = 1M }}
 SECTIONS {{
   .text : {{ *(.text*) }} > FLASH
   .rodata : {{ *(.rodata*) }} > FLASH
-  /DISCARD/ : {{ *(.data*) *(.bss*) *(COMMON) *(.ARM.exidx*) *(.ARM.extab*) }}
 }}
 """
 STATUS = ("OK", "ARGUMENT", "TRUNCATED", "MAGIC", "VERSION", "SIZE", "CHECKSUM", "ROUNDING",
@@ -129,8 +129,9 @@ def build_firmware(target: str, out: Path, source_dir: Path = C_DIR) -> Path:
     obj = compile_object(target, out.with_suffix(".o"), source_dir)
     script = out.with_suffix(".ld")
     script.write_text(LINKER_SCRIPT, encoding="utf-8")
-    _zig(["cc", *TARGETS[target], "-nostdlib", f"-Wl,-T,{script}", "-Wl,--entry=0",
-          str(obj), "-o", str(out)])
+    # zig's ld.lld directly: no compiler_rt or libc to build (the runtime needs neither;
+    # an undefined symbol fails the link)
+    _zig(["ld.lld", "-T", str(script), "--entry=0", str(obj), "-o", str(out)])
     return out
 
 

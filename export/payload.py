@@ -378,6 +378,7 @@ def write_bundle(out_dir: Path, build: PayloadBuild, files: Mapping[str, Path] |
     p = build.payload
     manifest: dict[str, Any] = {
         "format": pf.MANIFEST_FORMAT, "payload": "payload",
+        "payload_crc32": int.from_bytes(blob[12:16], "little"),  # the header's CRC-32 of the body
         "artifacts": {role: pf.artifact_entry(path) for role, path in roles.items()},
         "input": build.input_spec, "output": build.output_spec,
         "arithmetic": {

@@ -10,7 +10,10 @@ For a run folder written by ``pluto train``:
    ``manifest.json`` with SHA-256 of every artefact (:mod:`payload`);
 4. the parity report fp32 vs int8 and reference kernels vs onnxruntime on the
    test subject's windows, and the model report (parameters, MACs, flash,
-   peak RAM, estimated cycles per MCU profile) as ``model_report.md/json``.
+   peak RAM, estimated cycles per MCU profile) as ``model_report.md/json``;
+5. the device C runtime (``pluto_detector.c``/``.h``, :mod:`device_c`) beside
+   the payload, listed in the manifest (``pluto device-c`` then measures it on
+   emulated Cortex-M cores, :mod:`device_measure`).
 
 CNN and LSTM baselines get fp32 and an int8 ONNX model for the host-side
 comparison (``cnn_int8.onnx`` static QDQ, ``lstm_int8.onnx`` onnxruntime's
@@ -76,7 +79,7 @@ def export_run(
     progress: bool = True,
 ) -> ExportSummary:
     """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
-    from pluto.export import onnx_export, runs
+    from pluto.export import device_c, onnx_export, runs
     from pluto.export.cost_model import model_report, write_report
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
@@ -143,6 +146,7 @@ def export_run(
                     "onnx_int8": q.path,
                     "report_md": md,
                     "report_json": js,
+                    **device_c.write_sources(tmp, build.payload),
                 },
             )
         shutil.copy2(run_dir / "config.json", tmp / "run_config.json")

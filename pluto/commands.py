@@ -14,6 +14,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from pluto import cmd_device_c
+
 
 def add_all(sub: Any) -> None:
     """Register every subcommand on an ``argparse`` subparsers object."""
@@ -104,6 +106,7 @@ def add_all(sub: Any) -> None:
     )
     p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
     p.set_defaults(func=cmd_demo)
+    cmd_device_c.add(sub)
 
 
 def _progress() -> bool:

@@ -30,17 +30,29 @@ hardware. Where they come from:
   restore, scheduler decision), including the FPU context: 200.
 
 Memory sizes are the parts' data-sheet figures (whole flash, all SRAM).
+
+**Measured detector cost.** ``pluto device-c`` runs the exported detector's C
+runtime on emulated cores and writes ``device_c_cycles.json``
+(:data:`MEASURED_CYCLES_FILE`) into the artefact folder;
+:func:`load_measured_cycles` reads its cycles per inference by core, and
+:meth:`McuProfile.detector_cycles` prefers that measurement (for the
+profile's ``core``) to a planning figure.
 """
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
-from pluto.runtime.errors import ConfigError
+from pluto.runtime.errors import ConfigError, ModelArtifactError
 
 KIB = 1024
 MIB = 1024 * KIB
+MEASURED_CYCLES_FILE = "device_c_cycles.json"
+MEASURED_CYCLES_FORMAT = "pluto-device-c-cycles/1"
 
 
 @dataclass(frozen=True)
@@ -50,7 +62,9 @@ class McuProfile:
     ``clock_hz`` > 0; ``cycles_per_int8_mac`` and ``cycles_per_float_op`` > 0
     (fractions allowed: SIMD retires several MACs per cycle);
     ``isr_overhead_cycles`` and ``context_switch_cycles`` ints >= 0;
-    ``flash_bytes``/``ram_bytes`` ints > 0. Raises :class:`ConfigError` otherwise.
+    ``flash_bytes``/``ram_bytes`` ints > 0; ``core`` names the CPU core
+    (``"cortex-m4"``, ``"cortex-m7"``) a measured cost is looked up by, or "".
+    Raises :class:`ConfigError` otherwise.
     """
 
     name: str
@@ -61,6 +75,7 @@ class McuProfile:
     context_switch_cycles: int
     flash_bytes: int
     ram_bytes: int
+    core: str = ""
 
     def __post_init__(self) -> None:
         if not self.name or not isinstance(self.name, str):
@@ -86,6 +101,12 @@ class McuProfile:
         """Cycles for ``ops`` single-precision float operations (rounded up)."""
         return math.ceil(ops * self.cycles_per_float_op)
 
+    def detector_cycles(self, planned: int, measured: Mapping[str, int] | None = None) -> int:
+        """The detector's cycles per inference: ``measured[core]`` if there, else ``planned``."""
+        if measured and self.core in measured:
+            return int(measured[self.core])
+        return planned
+
     def cycles_to_us(self, cycles: int) -> int:
         """Whole microseconds that ``cycles`` take at ``clock_hz`` (rounded up)."""
         return -(-cycles * 1_000_000 // self.clock_hz)
@@ -94,19 +115,19 @@ class McuProfile:
 CORTEX_M4F_168 = McuProfile(
     name="cortex-m4f-168", clock_hz=168_000_000, cycles_per_int8_mac=2.0,
     cycles_per_float_op=2.0, isr_overhead_cycles=40, context_switch_cycles=200,
-    flash_bytes=1 * MIB, ram_bytes=192 * KIB)
+    flash_bytes=1 * MIB, ram_bytes=192 * KIB, core="cortex-m4")
 """STM32F407-class Cortex-M4F at 168 MHz: 1 MiB flash, 192 KiB SRAM (incl. 64 KiB CCM)."""
 
 CORTEX_M4F_84 = McuProfile(
     name="cortex-m4f-84", clock_hz=84_000_000, cycles_per_int8_mac=2.0,
     cycles_per_float_op=2.0, isr_overhead_cycles=40, context_switch_cycles=200,
-    flash_bytes=256 * KIB, ram_bytes=64 * KIB)
+    flash_bytes=256 * KIB, ram_bytes=64 * KIB, core="cortex-m4")
 """STM32F401CC-class Cortex-M4F at 84 MHz: 256 KiB flash, 64 KiB SRAM (the headset budget)."""
 
 CORTEX_M7_480 = McuProfile(
     name="cortex-m7-480", clock_hz=480_000_000, cycles_per_int8_mac=1.0,
     cycles_per_float_op=1.0, isr_overhead_cycles=40, context_switch_cycles=200,
-    flash_bytes=2 * MIB, ram_bytes=1 * MIB)
+    flash_bytes=2 * MIB, ram_bytes=1 * MIB, core="cortex-m7")
 """STM32H743-class Cortex-M7 at 480 MHz: 2 MiB flash, 1 MiB SRAM."""
 
 PROFILES: dict[str, McuProfile] = {
@@ -128,3 +149,27 @@ def register(profile: McuProfile) -> None:
     if profile.name in PROFILES:
         raise ConfigError(f"MCU profile {profile.name!r} is already registered")
     PROFILES[profile.name] = profile
+
+
+def load_measured_cycles(path: Path) -> dict[str, int]:
+    """Cycles per inference by core from ``device_c_cycles.json`` (a file or its folder).
+
+    Raises :class:`ModelArtifactError` naming the file and field if it is not
+    readable or not of :data:`MEASURED_CYCLES_FORMAT`.
+    """
+    path = Path(path)
+    path = path / MEASURED_CYCLES_FILE if path.is_dir() else path
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ModelArtifactError(f"{path}: not readable JSON ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != MEASURED_CYCLES_FORMAT:
+        raise ModelArtifactError(f"{path}: format is not {MEASURED_CYCLES_FORMAT!r}")
+    out = {}
+    for core, entry in dict(data.get("cores") or {}).items():
+        cycles = entry.get("cycles_per_inference") if isinstance(entry, dict) else None
+        if not isinstance(cycles, int) or cycles <= 0:
+            raise ModelArtifactError(f"{path}: cores.{core}.cycles_per_inference={cycles!r}; "
+                                     "expected an int > 0")
+        out[str(core)] = cycles
+    return out
