@@ -205,7 +205,8 @@ class Emulator:
         finally:
             for h in hooks:
                 self.uc.hook_del(h)
-            if hooks:
+            if hooks:  # unicorn drops deleted hooks at the end of an emu_start: run an empty
+                self.uc.emu_start(self.ret | 1, self.ret)  # one, then retranslate without them
                 self.uc.ctl_flush_tb()
         if bad:
             raise EmulationError(f"{function}: read at {bad[0]:#x}, before the payload")
