@@ -14,6 +14,8 @@ ziglang cc``), one compiler for every target (:data:`TARGETS`):
   DSP extension, single-precision FPU: the M4F);
 * ``cortex-m7`` — the same with ``-mcpu=cortex_m7``.
 
+Cortex-M builds define ``PLUTO_DETECTOR_DSP`` (:data:`DSP_FLAG`) unless asked
+not to: the SMLAD dual-MAC path, the same bytes as the plain C path.
 Every build uses :data:`WARNING_FLAGS` (``-std=c99 -Wall -Wextra -Werror
 -pedantic``) and :data:`OPT_FLAGS`; firmware images are linked by zig's
 ``ld.lld`` with :data:`LINKER_SCRIPT` (code and constants in flash at
@@ -43,6 +45,7 @@ C_DIR = Path(__file__).parent / "c"
 SOURCE, HEADER = "pluto_detector.c", "pluto_detector.h"
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
 OPT_FLAGS = ("-O2", "-g0", "-fno-unwind-tables", "-fno-asynchronous-unwind-tables")
+DSP_FLAG = "-DPLUTO_DETECTOR_DSP"
 THUMB = ("-target", "thumb-freestanding-eabihf", "-ffreestanding")
 TARGETS: dict[str, tuple[str, ...]] = {
     "host": (),
@@ -109,24 +112,28 @@ def _zig(args: list[str], cwd: Path | None = None) -> str:
     return proc.stdout
 
 
-def compile_object(target: str, out: Path, source_dir: Path = C_DIR,
-                   extra: tuple[str, ...] = ()) -> Path:
-    """Compile ``pluto_detector.c`` for ``target`` to the object ``out``."""
+def compile_object(target: str, out: Path, source_dir: Path = C_DIR, dsp: bool = True) -> Path:
+    """Compile ``pluto_detector.c`` for ``target`` to the object ``out``.
+
+    ``dsp`` defines ``PLUTO_DETECTOR_DSP`` (:data:`DSP_FLAG`; the dual-MAC path, used
+    where the core has the DSP extension).
+    """
     if target not in TARGETS:
         raise BuildError(f"target {target!r}: expected one of {sorted(TARGETS)}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    extra = (DSP_FLAG,) if dsp else ()
     _zig(["cc", *TARGETS[target], *WARNING_FLAGS, *OPT_FLAGS, *extra, "-c",
           str(Path(source_dir) / SOURCE), "-o", str(out)])
     return out
 
 
-def build_firmware(target: str, out: Path, source_dir: Path = C_DIR) -> Path:
+def build_firmware(target: str, out: Path, source_dir: Path = C_DIR, dsp: bool = True) -> Path:
     """Link a bare-metal ELF of the runtime for ``target`` (a Cortex-M core) at ``out``."""
     if target == "host":
         raise BuildError("build_firmware is for the Cortex-M targets; use build_host_library")
     out = Path(out)
-    obj = compile_object(target, out.with_suffix(".o"), source_dir)
+    obj = compile_object(target, out.with_suffix(".o"), source_dir, dsp)
     script = out.with_suffix(".ld")
     script.write_text(LINKER_SCRIPT, encoding="utf-8")
     # zig's ld.lld directly: no compiler_rt or libc to build (the runtime needs neither;

@@ -4,6 +4,10 @@
  * pluto/runtime/payload_format.py for the byte layout (all little-endian). */
 #include "pluto_detector.h"
 
+#if defined(PLUTO_DETECTOR_DSP) && defined(__ARM_FEATURE_DSP)
+#include <arm_acle.h> /* the compiler's own ACLE intrinsics: __smlad, __sxtb16, __ror */
+#endif
+
 #define HEADER_BYTES 48u
 #define TENSOR_BYTES 40u
 #define LAYER_BYTES 80u
@@ -50,14 +54,17 @@ uint32_t pluto_crc32(const uint8_t *data, uint32_t n)
     return ~crc;
 }
 
-/* floor(x / 2^n) without relying on the implementation's signed right shift. */
-static int64_t asr64(int64_t x, int n) { return x >= 0 ? x >> n : ~((~x) >> n); }
+/* The kernels shift negative int64 values right: C99 leaves that to the implementation,
+ * every compiler this targets (clang, gcc) shifts arithmetically (floor); refuse others. */
+#if (-1 >> 1) != -1
+#error "pluto_detector.c needs an arithmetic right shift of negative integers"
+#endif
 
 /* x / 2^n rounded to nearest, ties to even (1 <= n <= 62): runtime/int8.py's shift_right_rne. */
 static int64_t shift_right_rne(int64_t x, int n)
 {
-    int64_t odd = asr64(x, n) & 1;
-    return asr64(x + (((int64_t)1 << (n - 1)) - 1) + odd, n);
+    const int64_t odd = (x >> n) & 1;
+    return (x + (((int64_t)1 << (n - 1)) - 1) + odd) >> n;
 }
 
 static int8_t clamp8(int64_t v, int32_t lo, int32_t hi)
@@ -138,6 +145,7 @@ static int check_matmul(const pluto_detector_t *det, const layer_t *l, const ten
     uint32_t per_out, co, i;
     int32_t span;
     if (l->c_in == 0u || l->c_out == 0u || l->ks == 0u) return PLUTO_E_LAYER;
+    if (l->ks > PLUTO_DETECTOR_MAX_TAPS) return PLUTO_E_LIMIT;
     if (!array_fits(l->w_off, (uint64_t)l->c_out * l->ks * l->c_in, 1u, d_len)
         || !array_fits(l->b_off, l->c_out, 4u, d_len) || !array_fits(l->m_off, l->c_out, 4u, d_len)
         || !array_fits(l->s_off, l->c_out, 4u, d_len))
@@ -325,8 +333,33 @@ int pluto_detector_init(pluto_detector_t *det, const uint8_t *payload, uint32_t 
 
 /* ---- kernels ------------------------------------------------------------------------ */
 
+/* sum of w[i] * x[i] for i < n: the MAC loop. With PLUTO_DETECTOR_DSP on a core with the
+ * DSP extension, four MACs take two word loads, four SXTB16 and two SMLAD; otherwise
+ * plain C. Both are exact (the init bound keeps every partial sum inside int32). */
+static int32_t dot8(const int8_t *restrict w, const int8_t *restrict x, uint32_t n)
+{
+    int32_t acc = 0;
+    uint32_t i = 0;
+#if defined(PLUTO_DETECTOR_DSP) && defined(__ARM_FEATURE_DSP)
+    for (; i + 8u <= n; i += 8u) {
+        const uint32_t w0 = le32((const uint8_t *)w + i), x0 = le32((const uint8_t *)x + i);
+        const uint32_t w1 = le32((const uint8_t *)w + i + 4), x1 = le32((const uint8_t *)x + i + 4);
+        acc = __smlad(__sxtb16(w0), __sxtb16(x0), acc);
+        acc = __smlad(__sxtb16(__ror(w0, 8)), __sxtb16(__ror(x0, 8)), acc);
+        acc = __smlad(__sxtb16(w1), __sxtb16(x1), acc);
+        acc = __smlad(__sxtb16(__ror(w1, 8)), __sxtb16(__ror(x1, 8)), acc);
+    }
+#else
+    for (; i + 4u <= n; i += 4u)
+        acc += w[i] * x[i] + w[i + 1] * x[i + 1] + w[i + 2] * x[i + 2] + w[i + 3] * x[i + 3];
+#endif
+    for (; i < n; ++i) acc += w[i] * x[i];
+    return acc;
+}
+
 /* Conv1D (stride 1, dilated, zero-point padded) or Dense: out[t][co] =
- * clamp(zp_out + rne((sum w*(x - zp_in) + bias) * multiplier / 2^(31 - shift))). */
+ * clamp(zp_out + rne((sum w*(x - zp_in) + bias) * multiplier / 2^(31 - shift))),
+ * computed as sum w*x - zp_in * sum w over the taps inside the input (padding adds 0). */
 static void matmul(const pluto_detector_t *det, const layer_t *l, const tensor_t *in,
                    const tensor_t *out)
 {
@@ -338,25 +371,30 @@ static void matmul(const pluto_detector_t *det, const layer_t *l, const tensor_t
     const uint32_t t_out = l->kind == KIND_CONV1D ? out->d0 : 1u;
     const uint32_t dil = l->kind == KIND_CONV1D ? l->dilation : 1u;
     const uint32_t pad = l->kind == KIND_CONV1D ? l->pad_left : 0u;
+    int32_t wsum[PLUTO_DETECTOR_MAX_TAPS];
     uint32_t co, t, j, ci;
     for (co = 0; co < c_out; ++co) {
         const int8_t *w_co = (const int8_t *)(data + l->w_off) + (size_t)co * ks * c_in;
-        const int64_t bias = sle32(data + l->b_off + 4u * co);
-        const int64_t mult = sle32(data + l->m_off + 4u * co);
+        const int32_t bias = sle32(data + l->b_off + 4u * co);
+        const int32_t mult = sle32(data + l->m_off + 4u * co);
         const int n = 31 - sle32(data + l->s_off + 4u * co);
+        for (j = 0; j < ks; ++j) {
+            int32_t s = 0;
+            for (ci = 0; ci < c_in; ++ci) s += w_co[(size_t)j * c_in + ci];
+            wsum[j] = s;
+        }
         for (t = 0; t < t_out; ++t) {
-            int32_t acc = 0;
-            for (j = 0; j < ks; ++j) {
-                const uint32_t pos = t + j * dil; /* index into the padded input */
-                const int8_t *xr, *wr;
-                if (pos < pad || pos - pad >= t_in) continue; /* padding: x - zp_in = 0 */
-                xr = x + (size_t)(pos - pad) * c_in;
-                wr = w_co + (size_t)j * c_in;
-                for (ci = 0; ci < c_in; ++ci) acc += (int32_t)wr[ci] * ((int32_t)xr[ci] - zp_in);
+            int32_t acc = 0, zsum = 0;
+            uint32_t pos = t - pad; /* input row of tap 0; wraps below 0 */
+            for (j = 0; j < ks; ++j, pos += dil) {
+                if (pos >= t_in) continue; /* padding (either side): x - zp_in = 0 */
+                acc += dot8(w_co + (size_t)j * c_in, x + (size_t)pos * c_in, c_in);
+                zsum += wsum[j];
             }
+            /* |acc - zp_in * zsum + bias| < 2^31 (init's bound): one 32x32 -> 64 multiply */
             y[(size_t)t * c_out + co] =
-                clamp8(shift_right_rne(((int64_t)acc + bias) * mult, n) + zp_out, l->act_min,
-                       l->act_max);
+                clamp8(shift_right_rne((int64_t)(acc - zp_in * zsum + bias) * mult, n) + zp_out,
+                       l->act_min, l->act_max);
         }
     }
 }

@@ -19,7 +19,9 @@
  * entry, every array inside the data section, accumulator bounds that keep the
  * int32 arithmetic exact) and returns a pluto_status_t other than PLUTO_OK
  * for anything it cannot run; it never reads outside [payload, payload +
- * payload_bytes). The arithmetic is that of pluto/runtime/int8.py bit for bit:
+ * payload_bytes). Define PLUTO_DETECTOR_DSP to use the DSP extension's dual MACs
+ * (SMLAD) where the core has it (__ARM_FEATURE_DSP: Cortex-M4/M7); the result is
+ * the same bytes. The arithmetic is that of pluto/runtime/int8.py bit for bit:
  * int32 accumulators, acc * multiplier in int64, one rounding to nearest with
  * ties to even, then zero point and clamp.
  */
@@ -50,6 +52,9 @@ extern "C" {
 #define PLUTO_DETECTOR_FORMAT_VERSION 1u
 #define PLUTO_DETECTOR_MAX_TENSORS 64u
 #define PLUTO_DETECTOR_MAX_LAYERS 64u
+#ifndef PLUTO_DETECTOR_MAX_TAPS
+#define PLUTO_DETECTOR_MAX_TAPS 16u /* longest kernel this build runs (PLUTO_E_LIMIT beyond) */
+#endif
 
 typedef enum {
     PLUTO_OK = 0,

@@ -50,13 +50,16 @@ def test_export_ships_the_c_runtime_in_the_manifest(device_export: DeviceExport)
     assert int(figures["PAYLOAD_CRC32"]) == m["payload_crc32"]
     source = (device_export.folder / "pluto_detector.c").read_text()
     assert set(re.findall(r"#include\s+[<\"]([^>\"]+)", source + header)) == {
-        "pluto_detector.h", "stddef.h", "stdint.h"}
+        "pluto_detector.h", "stddef.h", "stdint.h", "arm_acle.h"}
+    # the compiler's ACLE intrinsics only on the optional DSP path
+    assert re.search(r"#if defined\(PLUTO_DETECTOR_DSP\)[^\n]*\n#include <arm_acle.h>", source)
     pf.load_bundle(device_export.folder)  # the manifest still verifies
 
 
+@pytest.mark.parametrize("dsp", [False, True])
 @pytest.mark.parametrize("target", sorted(device_c.TARGETS))
-def test_warning_clean_c99_on_every_target(target: str, tmp_path: Path) -> None:
-    obj = device_c.compile_object(target, tmp_path / f"{target}.o")
+def test_warning_clean_c99_on_every_target(target: str, dsp: bool, tmp_path: Path) -> None:
+    obj = device_c.compile_object(target, tmp_path / f"{target}.o", dsp=dsp)
     assert obj.stat().st_size > 1000
     assert "-Werror" in device_c.WARNING_FLAGS and "-pedantic" in device_c.WARNING_FLAGS
 

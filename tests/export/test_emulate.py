@@ -34,9 +34,13 @@ FUZZ_PAYLOADS = 1000
 @pytest.fixture(scope="module")
 def firmware(device_export: DeviceExport, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, Path]:
+    """The DSP (SMLAD) builds of both cores, and the plain C build of the M4 ("-plain")."""
     out = tmp_path_factory.mktemp("fw")
-    return {core: device_c.build_firmware(core, out / f"{core}.elf", device_export.folder)
-            for core in cycle_model.CORES}
+    elves = {core: device_c.build_firmware(core, out / f"{core}.elf", device_export.folder)
+             for core in cycle_model.CORES}
+    elves["cortex-m4-plain"] = device_c.build_firmware(
+        "cortex-m4", out / "plain.elf", device_export.folder, dsp=False)
+    return elves
 
 
 def detector(device_export: DeviceExport, elf: Path, core: str) -> emulate.DeviceDetector:
@@ -51,10 +55,12 @@ def picks(device_export: DeviceExport, n: int) -> np.ndarray:
     return x[np.linspace(0, len(x) - 1, n).round().astype(np.int64)]
 
 
-@pytest.mark.parametrize(("core", "windows"), [("cortex-m4", EXACT_WINDOWS), ("cortex-m7", 40)])
+@pytest.mark.parametrize(("build", "windows"), [("cortex-m4", EXACT_WINDOWS), ("cortex-m7", 40),
+                                               ("cortex-m4-plain", 40)])
 def test_cortex_m_build_is_byte_identical_in_the_emulator(
-        device_export: DeviceExport, firmware: dict[str, Path], core: str, windows: int) -> None:
-    det = detector(device_export, firmware[core], core)
+        device_export: DeviceExport, firmware: dict[str, Path], build: str, windows: int) -> None:
+    core = build.removesuffix("-plain")
+    det = detector(device_export, firmware[build], core)
     assert det.init(device_export.blob).value == 0
     x = picks(device_export, windows)
     want = Int8Interpreter(device_export.payload, batch=len(x)).invoke_quantized(x)
