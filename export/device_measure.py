@@ -86,10 +86,10 @@ def _steps(payload: pf.Payload, steps: list[tuple[str, emulate.CallResult]]
 
 def measure_core(core: str, payload: pf.Payload, blob: bytes, windows_q: I8, work_dir: Path,
                  *, source_dir: Path = device_c.C_DIR, profile_windows: int = 1,
-                 wait_states: int = 0) -> dict[str, Any]:
+                 wait_states: int = 0, dsp: bool = True) -> dict[str, Any]:
     """One core's figures (see :func:`measure`); :class:`ModelArtifactError` on a mismatch."""
-    elf = device_c.build_firmware(core, Path(work_dir) / f"pluto_detector_{core}.elf",
-                                  source_dir)
+    elf = device_c.build_firmware(core, Path(work_dir) / f"pluto_detector_{core}_{dsp}.elf",
+                                  source_dir, dsp)
     image = emulate.read_elf(elf)
     arena = memory_plan(payload).arena_bytes
     n_in = payload.tensors[payload.input_tensor].nbytes
@@ -139,19 +139,19 @@ def measure_core(core: str, payload: pf.Payload, blob: bytes, windows_q: I8, wor
                          for k, v in total.per_class.items() if v[0]},
             "stack_bytes": {"invoke": stack, "init": init.stack_bytes},
             "flash_bytes": flash, "ram_bytes": ram, "layers": layers,
-            "exact_windows": len(windows_q), "profiled_windows": n_prof}
+            "exact_windows": len(windows_q), "profiled_windows": n_prof, "dsp": dsp}
 
 
 def measure(payload: pf.Payload, blob: bytes, windows_q: I8, *,
             cores: tuple[str, ...] = cycle_model.CORES, source_dir: Path = device_c.C_DIR,
-            profile_windows: int = 1, wait_states: int = 0,
+            profile_windows: int = 1, wait_states: int = 0, dsp: bool = True,
             work_dir: Path | None = None) -> dict[str, Any]:
     """``device_c_cycles.json`` content for ``payload`` (``blob`` its encoding)."""
     with tempfile.TemporaryDirectory(prefix="pluto_device_c_") as tmp:
         work = Path(work_dir or tmp)
         per_core = {core: measure_core(core, payload, blob, windows_q, work,
                                        source_dir=source_dir, profile_windows=profile_windows,
-                                       wait_states=wait_states) for core in cores}
+                                       wait_states=wait_states, dsp=dsp) for core in cores}
     return {"format": MEASURED_CYCLES_FORMAT, "payload_sha256": hashlib.sha256(blob).hexdigest(),
             "payload_crc32": int.from_bytes(blob[12:16], "little"), "wait_states": wait_states,
             "macs_per_inference": sum(c.macs for c in layer_costs(payload)),

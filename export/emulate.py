@@ -24,6 +24,7 @@ breakdown per step.
 
 from __future__ import annotations
 
+import importlib
 import struct
 from array import array
 from dataclasses import dataclass, field
@@ -119,20 +120,21 @@ class Emulator:
     """One emulated Cortex-M core running a firmware image (see the module docstring)."""
 
     def __init__(self, elf: Path, core: str, wait_states: int = 0) -> None:
-        from unicorn import UC_ARCH_ARM, UC_MODE_MCLASS, UC_MODE_THUMB, UC_PROT_ALL, Uc
-        from unicorn import arm_const as arm
+        uc_mod: Any = importlib.import_module("unicorn")  # untyped: keep mypy off it
+        arm: Any = importlib.import_module("unicorn.arm_const")
 
         if core not in cycle_model.CORES:
             raise EmulationError(f"core {core!r}: expected one of {cycle_model.CORES}")
         self.core, self.wait_states = core, wait_states
         self.image = read_elf(elf)
-        self.uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+        self.uc: Any = uc_mod.Uc(uc_mod.UC_ARCH_ARM, uc_mod.UC_MODE_THUMB | uc_mod.UC_MODE_MCLASS)
+        self._uc_mod = uc_mod
         model = arm.UC_CPU_ARM_CORTEX_M4 if core == "cortex-m4" else arm.UC_CPU_ARM_CORTEX_M7
         self.uc.ctl_set_cpu_model(model)
         lo = min(a for a, _ in self.image.sections.values()) & ~(PAGE - 1)
         hi = max(a + len(b) for a, b in self.image.sections.values())
         self.ret = -(-hi // PAGE) * PAGE  # a page of its own: returning lands here
-        self.uc.mem_map(lo, self.ret + PAGE - lo, UC_PROT_ALL)
+        self.uc.mem_map(lo, self.ret + PAGE - lo, uc_mod.UC_PROT_ALL)
         for addr, blob in self.image.sections.values():
             self.uc.mem_write(addr, blob)
         self.uc.mem_write(self.ret, b"\x00\xbe" * 8)  # BKPT: never reached (we stop at ret)
@@ -145,12 +147,11 @@ class Emulator:
     def place(self, size: int, kind: str, data: bytes | None = None, writable: bool = True
               ) -> int:
         """Map a fresh region whose last byte is the buffer's last byte; returns its address."""
-        from unicorn import UC_PROT_READ, UC_PROT_WRITE
-
+        m = self._uc_mod
         span = max(PAGE, -(-size // PAGE) * PAGE)
         base = self._next[kind]
         self._next[kind] = base + span + PAGE  # an unmapped guard page after each region
-        self.uc.mem_map(base, span, UC_PROT_READ | (UC_PROT_WRITE if writable else 0))
+        self.uc.mem_map(base, span, m.UC_PROT_READ | (m.UC_PROT_WRITE if writable else 0))
         addr = base + span - size
         if data is not None:
             self.uc.mem_write(addr, bytes(data))
@@ -165,9 +166,7 @@ class Emulator:
     def call(self, function: str, *args: int, trace: bool = False,
              guard: tuple[int, int] | None = None) -> CallResult:
         """Call ``function(*args)``; ``guard`` = (lo, hi) bytes no read may touch."""
-        from unicorn import UC_HOOK_BLOCK, UC_HOOK_MEM_READ, UcError
-
-        arm = self._arm
+        m, arm = self._uc_mod, self._arm
         entry = self.image.symbols.get(function)
         if entry is None:
             raise EmulationError(f"no function {function!r} in the image")
@@ -186,20 +185,22 @@ class Emulator:
         bad: list[int] = []
         hooks = []
         if trace:
-            hooks.append(self.uc.hook_add(
-                UC_HOOK_BLOCK, lambda _uc, a, s, _u: (addrs.append(a), sizes.append(s))))
+            def on_block(_uc: Any, address: int, size: int, _user: Any) -> None:
+                addrs.append(address)
+                sizes.append(size)
+            hooks.append(self.uc.hook_add(m.UC_HOOK_BLOCK, on_block))
         if guard is not None and guard[1] > guard[0]:
             def on_read(uc: Any, _access: int, address: int, _size: int, _value: int,
                         _user: Any) -> None:
                 bad.append(address)
                 uc.emu_stop()
-            hooks.append(self.uc.hook_add(UC_HOOK_MEM_READ, on_read, begin=guard[0],
+            hooks.append(self.uc.hook_add(m.UC_HOOK_MEM_READ, on_read, begin=guard[0],
                                           end=guard[1] - 1))
         if hooks:
             self.uc.ctl_flush_tb()  # blocks translated before the hook would skip it
         try:
             self.uc.emu_start(entry | 1, self.ret, timeout=TIMEOUT_US)
-        except UcError as exc:
+        except m.UcError as exc:
             pc = self.uc.reg_read(arm.UC_ARM_REG_PC)
             raise EmulationError(f"{function}: {exc} at pc={pc:#x}") from None
         finally:
