@@ -61,13 +61,15 @@ def main() -> None:
     from pluto.export import onnx_export, runs
     from pluto.export.cost_model import model_report, write_report
     from pluto.export.payload import build_payload, write_bundle
-    from pluto.export.quantize import QuantizeSettings, quantize_int8
+    from pluto.export.quantize import quantize_int8
+    from pluto.export.quantize_settings import QuantizeSettings
     from pluto.export.train import train
     from pluto.export.verification import compare_with_ort, parity
-    from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+    from pluto.export.windows import WindowSet, make_splits, read_recordings
     from pluto.recordings.synth.generate import write_dataset
     from pluto.recordings.synth.profile import SynthSettings
     from pluto.runtime.int8 import Int8Interpreter
+    from pluto.runtime.ticks import window_ends
 
     out = args.out or Path(tempfile.mkdtemp(prefix="int8_bench_"))
     out.mkdir(parents=True, exist_ok=True)

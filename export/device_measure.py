@@ -54,7 +54,8 @@ def test_windows(data_root: Path, window: int, limit: int | None = None,
                  stride: int = 5) -> NDArray[np.float32]:
     """Float windows of the test subject(s) of ``data_root``: every ``stride``-th window end,
     thinned evenly to at most ``limit`` windows."""
-    from pluto.export.windows import WindowSet, read_recordings, window_ends
+    from pluto.export.windows import WindowSet, read_recordings
+    from pluto.runtime.ticks import window_ends
 
     recs = read_recordings(Path(data_root), "test")
     ws = WindowSet(recs, [window_ends(len(r), window, stride) for r in recs], window)
