@@ -250,14 +250,21 @@ def report_markdown(report: Mapping[str, Any]) -> str:
                    f"{c['time_us']:,} | {c['load_at_10hz_permille'] / 10:.1f} % |")
     if report.get("cycles_measured"):
         out += ["", "## Measured cycles per inference (C runtime on emulated cores, zero wait "
-                "states; see device_c_cycles.json)", "",
-                "| MCU | core | measured | planned | measured / planned | µs | load @10 Hz |",
-                "|---|---|---:|---:|---:|---:|---:|"]
+                "states; flash = code + payload, RAM = arena + peak stack + detector struct; "
+                "see device_c_cycles.json)", "",
+                "| MCU | core | measured | planned | measured / planned | µs | load @10 Hz "
+                "| flash B | RAM B (invoke stack) |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for name, m in report["cycles_measured"].items():
             out.append(f"| {name} | {m['core']} | {m['measured']:,} | {m['planned']:,} | "
                        f"{m['ratio']:.2f} | {m['time_us']:,} | "
-                       f"{m['load_at_10hz_permille'] / 10:.1f} % |")
+                       f"{m['load_at_10hz_permille'] / 10:.1f} % | {_count(m.get('flash_bytes'))} "
+                       f"| {_count(m.get('ram_bytes'))} ({_count(m.get('stack_bytes_invoke'))}) |")
     return "\n".join(out) + "\n"
+
+
+def _count(value: Any) -> str:
+    return f"{value:,}" if isinstance(value, int) else "–"
 
 
 def write_report(out_dir: Path, report: Mapping[str, Any], stem: str = "report"

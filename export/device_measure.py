@@ -183,7 +183,13 @@ def record(folder: Path, windows_q: I8 | None = None, windows: NDArray[Any] | No
     if "report_json" in arts:
         report = json.loads(bundle.path("report_json").read_text(encoding="utf-8"))
         cycles = {core: r["cycles_per_inference"] for core, r in result["cores"].items()}
-        report["cycles_measured"] = measured_vs_planned(bundle.payload, cycles)
+        rows = measured_vs_planned(bundle.payload, cycles)
+        for row in rows.values():  # measured flash and RAM of that core's build beside them
+            core = result["cores"][row["core"]]
+            row.update(flash_bytes=core["flash_bytes"]["total"],
+                       ram_bytes=core["ram_bytes"]["total"],
+                       stack_bytes_invoke=core["stack_bytes"]["invoke"])
+        report["cycles_measured"] = rows
         write_bytes(bundle.path("report_json"),
                     (json.dumps(report, indent=1, default=str) + "\n").encode("utf-8"))
         arts["report_json"] = pf.artifact_entry(bundle.path("report_json"))

@@ -177,6 +177,9 @@ def test_device_c_command_records_measured_cycles(
     assert m4["ram_bytes"]["stack_peak"] > 0 and m4["flash_bytes"]["text"] > 1000
     report = json.loads((art / "model_report.json").read_text())["cycles_measured"]
     assert report["cortex-m4f-168"]["measured"] == measured["cortex-m4"]
-    assert "Measured cycles per inference" in (art / "model_report.md").read_text()
+    assert report["cortex-m4f-168"]["flash_bytes"] == m4["flash_bytes"]["total"]
+    assert report["cortex-m7-480"]["ram_bytes"] == data["cores"]["cortex-m7"]["ram_bytes"]["total"]
+    md = (art / "model_report.md").read_text()
+    assert "Measured cycles per inference" in md and f"| {m4['flash_bytes']['total']:,} |" in md
     pf.load_bundle(art)  # the manifest lists the new file and the rewritten reports
     assert "device_c_cycles" in json.loads((art / pf.MANIFEST).read_text())["artifacts"]
