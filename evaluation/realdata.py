@@ -9,7 +9,11 @@ orientation exists, so the orientation comes from the firmware's own
 no magnetometer, no temperature table) — then :mod:`pluto.runtime.preprocessing`
 and each detector. The figure per recording is the fraction of time
 labelled *motion*; sitting and standing should be mostly stillness (turning
-the head moves the IMU, so not all of it), walking mostly motion.
+the head moves the IMU, so not all of it), walking mostly motion. With the
+int8 payload, the TCN's int8 twin runs on the same windows on the integer
+kernels with saturation counting (:func:`int8_columns`): its agreement with
+the fp32 TCN and the share of clipped input and activation values, which is
+where int8 parts from fp32 on motion unlike the synthetic calibration set.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pluto.evaluation import detectors
 from pluto.recordings import importers
 from pluto.runtime import preprocessing
 from pluto.runtime.orientation import OrientationFilter
+from pluto.runtime.timebase import seconds_to_us
 
 F64 = NDArray[np.float64]
 
@@ -31,7 +36,7 @@ F64 = NDArray[np.float64]
 def device_accel(t_s: F64, accel_m_s2: F64, gyro_rad_s: F64, rate_hz: float) -> F64:
     """World-frame, gravity-removed, high-passed acceleration from the device's own filter."""
     filt = OrientationFilter()
-    dt_us = np.rint(np.diff(t_s, prepend=t_s[0] - 1.0 / rate_hz) * 1e6).astype(np.int64)
+    dt_us = seconds_to_us(np.diff(t_s, prepend=t_s[0] - 1.0 / rate_hz))
     q = np.array(
         [
             filt.step(int(d), g, a)
@@ -44,10 +49,35 @@ def device_accel(t_s: F64, accel_m_s2: F64, gyro_rad_s: F64, rate_hz: float) -> 
     return preprocessing.preprocess_batch(q, accel_m_s2, settings)
 
 
+def int8_columns(payload_dir: Path, fp32_labels: NDArray[np.int8], accel_m_s2: NDArray[np.float32],
+                 window: int, stride: int) -> dict[str, str]:
+    """The int8 payload against the fp32 TCN's held labels ``[N]`` on the same windows.
+
+    ``TCN int8 motion %``, ``TCN fp32/int8 agreement %`` (per sample) and the
+    clipped share of the int8 input and of its worst layer, in %.
+    """
+    from pluto.runtime.int8 import Int8Interpreter
+    from pluto.runtime.payload_format import load_bundle
+
+    interp = Int8Interpreter(load_bundle(payload_dir).payload, batch=256, count_saturation=True)
+    int8_window = int(interp.input_info.shape[0])
+    if int8_window != window:
+        return {"TCN int8 motion %": f"(window {int8_window} != {window})"}
+    y = detectors.run_window_model(lambda x: interp.run(x)[0], window, accel_m_s2, stride)
+    assert interp.saturation is not None
+    sat = interp.saturation.as_dict()
+    return {"TCN int8 motion %": f"{100.0 * float(np.mean(y)):.1f}",
+            "TCN fp32/int8 agreement %": f"{100.0 * float(np.mean(y == fp32_labels)):.2f}",
+            "int8 input clipped %": f"{100.0 * sat['input']['fraction']:.3f}",
+            "int8 worst layer clipped %": f"{100.0 * sat['max_layer_fraction']:.3f}"}
+
+
 def sanity_rows(
-    src: Path, window_models: dict[str, Path], logit_lstm_step: Path | None, rate_hz: float = 500.0
+    src: Path, window_models: dict[str, Path], logit_lstm_step: Path | None, rate_hz: float = 500.0,
+    int8_payload: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per recording: activity, duration and % of time labelled motion per detector."""
+    """One row per recording: activity, duration and % of time labelled motion per detector
+    (and, with ``int8_payload``, the :func:`int8_columns` of the TCN's int8 twin)."""
     rows = []
     stride = max(1, round(0.01 * rate_hz))
     device = max(1, round(rate_hz / 10.0))
@@ -62,12 +92,16 @@ def sanity_rows(
         }
         labels = {"Otsu": detectors.run_otsu(t, acc)}
         acc32 = acc.astype(np.float32)
+        int8: dict[str, str] = {}
         for model, path in window_models.items():
             fn, window = detectors.onnx_window_fn(path)
             labels[model] = detectors.run_window_model(fn, window, acc32, stride)
             if model == "TCN" and logit_lstm_step is not None:
                 labels["Pluto"] = detectors.run_pluto(fn, window, logit_lstm_step, acc32, device)
+            if model == "TCN" and int8_payload is not None:
+                int8 = int8_columns(int8_payload, labels["TCN"], acc32, window, stride)
         for k, y in labels.items():
             row[f"{k} motion %"] = f"{100.0 * float(np.mean(y)):.1f}"
+        row.update(int8)
         rows.append(row)
     return rows

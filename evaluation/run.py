@@ -288,7 +288,8 @@ def _evaluate_into(
 
         models = {k: v for k, v in art.onnx.items() if not k.endswith("int8")}
         rate = 1.0 / float(np.median(np.diff(t)))
-        r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate)
+        r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate,
+                                  art.payload)
         r.notes.append(
             f"Real-data section: ClassyGlass head IMU ({real_data}; real data, 100 Hz resampled "
             f"to {rate:.0f} Hz, orientation from the firmware's own filter, no per-sample "

@@ -42,7 +42,6 @@ def calibration_reader(windows: NDArray[np.floating[Any]] | Iterable[NDArray[np.
     """A :class:`WindowCalibrationReader` (an onnxruntime ``CalibrationDataReader``).
 
     ``windows``: an array ``[N, window_samples, channels]`` float32 or an iterable of such batches.
-    ``abs_max`` is the largest |x| over the batches it serves.
     """
     from onnxruntime.quantization import CalibrationDataReader
 
@@ -54,7 +53,6 @@ def calibration_reader(windows: NDArray[np.floating[Any]] | Iterable[NDArray[np.
             self.batches = _batches(windows, settings.batch_windows,
                                     settings.max_calibration_windows)
             self.windows_served = 0
-            self.abs_max = max((float(np.abs(b).max()) for b in self.batches), default=0.0)
             self.set_range(0, len(self.batches))
 
         def __len__(self) -> int:

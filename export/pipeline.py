@@ -81,6 +81,7 @@ def export_run(
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
     from pluto.export.report import compare_with_ort, model_report, parity, write_report
     from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+    from pluto.runtime.int8 import input_range, saturation_report
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     config = runs.load_config(run_dir)
@@ -122,10 +123,15 @@ def export_run(
             build = build_payload(q.path)
             acc = parity(tmp / "tcn.onnx", q.path, x, y)
             exact = compare_with_ort(q.path, build, x, labels=y)
+            sat = saturation_report(build.payload, x)  # int8 saturation, issue 9 §5
             accuracy = {
                 **acc,
                 "kernel_accuracy": exact["kernel_accuracy"],
                 "max_weight_scale_increase": q.max_relative_change("weight"),
+                "int8_input_range": input_range(build.payload),
+                "int8_input_clipped_fraction": sat["input"]["fraction"],
+                "int8_max_layer_clipped_fraction": sat["max_layer_fraction"],
+                "int8_max_layer_clipped": sat["max_layer"],
                 "data": "test split of " + str(data),
             }
             report = model_report(

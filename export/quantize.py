@@ -122,7 +122,7 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
         qdq = onnx.load(str(dst))
     changes: list[dict[str, Any]] = []
     if settings.align and settings.input_headroom is not None:
-        widened = widen_input_range(qdq, settings.input_headroom * reader.abs_max)
+        widened = widen_input_range(qdq, settings.input_headroom)
         changes += [widened] if widened is not None else []
     changes += align_scales(qdq, fp32, settings) if settings.align else []
     onnx.checker.check_model(qdq)

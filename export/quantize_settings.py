@@ -31,9 +31,9 @@ class QuantizeSettings:
     0 = per Add; ``align`` False keeps ORT's raw scales (then ORT and the payload
     differ near ties, and the input range stays the calibrated one).
 
-    ``input_headroom``: the model input's int8 range is at least ``±headroom ×``
-    the largest |x| of the calibration windows (symmetric, zero point 0), not
-    only the calibrator's percentile range (None: that range alone). The
+    ``input_headroom``: the model input's int8 range is the calibrator's
+    (percentile) range widened ``headroom`` times, symmetric about 0 (zero
+    point 0); None keeps the calibrated range. The
     calibration windows are synthetic; real head motion reaches further
     (faster translations), and an input clamped at ±127 changes the window the
     network sees — the int8 and fp32 detectors then part ways

@@ -87,17 +87,18 @@ def add_grid_bits(ratio_a: float, ratio_b: float) -> int:
 LAYOUT_OPS = frozenset({"Transpose", "Reshape", "Squeeze", "Unsqueeze", "Flatten"})
 
 
-def widen_input_range(qdq: Any, range_abs: float) -> dict[str, Any] | None:
-    """Give the model input's quantiser at least ``[−range_abs, range_abs]``, in place.
+def widen_input_range(qdq: Any, factor: float) -> dict[str, Any] | None:
+    """Widen the model input's calibrated int8 range ``factor`` times, symmetric, in place.
 
     The input activation is the graph input or the first layout op's output
-    (Transpose, Reshape, …) that has a QuantizeLinear. Its uint8 scale becomes
-    ``range_abs / 127`` with zero point 128 (int8 zero point 0: symmetric,
-    ``[−128, 127]·scale``), unless the calibrated range already covers
-    ``range_abs`` on both sides. Run before :func:`align_scales`, which
-    re-quantises the first layer's weights and bias for the new scale. Returns
-    the change record (``kind`` ``"input"``) or None when nothing changed.
-    Raises :class:`ModelArtifactError` when no quantised input is found.
+    (Transpose, Reshape, …) that has a QuantizeLinear. With the calibrated
+    uint8 range ``[−zp·s, (255 − zp)·s]`` and ``R = factor · max(zp, 255 − zp)·s``,
+    the scale becomes ``R / 127`` with zero point 128 (int8 zero point 0:
+    ``[−128, 127]·R/127``). Run before :func:`align_scales`, which re-quantises
+    the first layer's weights and bias for the new scale. Returns the change
+    record (``kind`` ``"input"``, with ``range_abs`` = R) or None for
+    ``factor`` ≤ 1. Raises :class:`ModelArtifactError` when no quantised
+    input is found.
     """
     g = QdqGraph(qdq)
     act = qdq.graph.input[0].name
@@ -113,8 +114,9 @@ def widen_input_range(qdq: Any, range_abs: float) -> dict[str, Any] | None:
         raise ModelArtifactError(f"input activation {act!r} has {len(zp_names)} zero points")
     zp_name = zp_names.pop()
     old_s, old_zp = float(g.scale(act)), int(g.array(zp_name))
-    if old_s * min(old_zp, 255 - old_zp) >= range_abs:
+    if factor <= 1.0:
         return None
+    range_abs = factor * max(old_zp, 255 - old_zp) * old_s
     new_s = np.float32(range_abs / 127.0)
     g.set(scale_name, np.array(new_s, np.float32))
     g.set(zp_name, np.array(128, np.uint8))

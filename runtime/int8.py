@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.runtime.errors import ConfigError, ModelArtifactError
-from pluto.runtime.int8_saturation import INT8_MIN, SaturationCounts
+from pluto.runtime.int8_saturation import SaturationCounts
 from pluto.runtime.payload_format import Add, Conv1D, Dense, Layer, Payload, TakeLast
 
 I8 = NDArray[np.int8]
@@ -209,7 +209,7 @@ def conv1d(x: I8, layer: Conv1D | Dense, zp_in: int, zp_out: int, rounding: str 
     total = acc.astype(np.int64) + layer.bias.astype(np.int64)
     y = requantize(total, layer.multiplier, layer.shift, rounding) + zp_out
     if sat is not None:
-        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min == INT8_MIN)
+        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min < zp_out)
     out = np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
     return out[:, 0] if dense else out
 
@@ -255,7 +255,7 @@ def add(a: I8, b: I8, layer: Add, zps: tuple[int, int, int], rounding: str = "rn
         else:
             raise ConfigError(f"rounding {rounding!r}: expected one of {ROUNDING_MODES}")
     if sat is not None:
-        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min == INT8_MIN)
+        sat.add(layer.output, y, layer.act_min, layer.act_max, layer.act_min < zp_out)
     return np.clip(y, layer.act_min, layer.act_max).astype(np.int8)
 
 
@@ -376,3 +376,18 @@ class Int8Interpreter:
         if self.saturation is not None:
             self.saturation.rows = None
         return logits, {name: np.concatenate(parts) for name, parts in kept.items() if parts}
+
+
+def saturation_report(payload: Payload, windows: NDArray[np.floating[Any]], batch: int = 256
+                      ) -> dict[str, Any]:
+    """:meth:`SaturationCounts.as_dict` of ``payload`` run on ``windows`` ``[N, T, C_in]``."""
+    interp = Int8Interpreter(payload, batch=batch, count_saturation=True)
+    interp.run(windows)
+    assert interp.saturation is not None
+    return interp.saturation.as_dict()
+
+
+def input_range(payload: Payload) -> list[float]:
+    """The float range ``[lo, hi]`` the payload's int8 input represents (beyond it, clamped)."""
+    t = payload.tensors[payload.input_tensor]
+    return [(-128 - t.zero_point) * t.scale, (127 - t.zero_point) * t.scale]

@@ -5,12 +5,14 @@ Owns :class:`SaturationCounts`, one row per tensor of a payload: ``values``
 value before the final clamp lay outside the int8 range). The input tensor
 counts the float inputs that :func:`pluto.runtime.int8.quantize` clamps; a
 layer's output counts its requantised results above ``act_max`` and, where
-the layer has no ReLU floor (``act_min == −128``), below ``act_min`` (a ReLU's
-floor is the activation, not a loss of range). The kernels add to it only when
-given one (:class:`~pluto.runtime.int8.Int8Interpreter` with
-``count_saturation=True``): off, the cost is one ``is None`` test per layer
-call. Saturation is where int8 differs from fp32 by more than rounding, so it
-is the thing to watch on inputs unlike the calibration set.
+its floor lies below the output zero point (real 0), below ``act_min``. A
+floor at the zero point or above is a folded ReLU (or a range that holds no
+negative value): clipping there is the activation, not a loss of range. The
+kernels add to it only when given one
+(:class:`~pluto.runtime.int8.Int8Interpreter` with ``count_saturation=True``):
+off, the cost is one ``is None`` test per layer call. Saturation is where
+int8 differs from fp32 by more than rounding, so it is the thing to watch on
+inputs unlike the calibration set.
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 I64 = NDArray[np.int64]
-INT8_MIN, INT8_MAX = -128, 127
 
 
 class SaturationCounts:

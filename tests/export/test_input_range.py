@@ -44,21 +44,23 @@ def windows(rng: np.random.Generator, n: int, sigma: float) -> np.ndarray:
 def test_headroom_widens_the_input_and_stays_bit_exact(fp32_model: Path, tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     calib, fast = windows(rng, 128, 1.0), windows(rng, 64, 2.0)  # "real" motion: twice as wide
-    peak = float(np.abs(calib).max())
     plain = quantize_int8(fp32_model, tmp_path / "plain.onnx", calib,
                           QuantizeSettings(batch_windows=32, input_headroom=None))
     wide = quantize_int8(fp32_model, tmp_path / "wide.onnx", calib,
-                         QuantizeSettings(batch_windows=32, input_headroom=2.5))
-    inputs = [a for a in wide.adjustments if a["kind"] == "input"]
-    assert len(inputs) == 1 and inputs[0]["range_abs"] == pytest.approx(2.5 * peak)
+                         QuantizeSettings(batch_windows=32, input_headroom=3.0))
     assert not [a for a in plain.adjustments if a["kind"] == "input"]
+    inputs = [a for a in wide.adjustments if a["kind"] == "input"]
+    plain_payload = build_payload(plain.path).payload
+    plain_info = plain_payload.tensors[plain_payload.input_tensor]
+    half_range = max(plain_info.zero_point + 128, 127 - plain_info.zero_point) * plain_info.scale
+    assert len(inputs) == 1 and inputs[0]["range_abs"] == pytest.approx(3.0 * half_range)
     clipped = {}
     for name, result in (("plain", plain), ("wide", wide)):
         build = build_payload(result.path)
         info = build.payload.tensors[build.payload.input_tensor]
         if name == "wide":
             assert info.zero_point == 0
-            assert info.scale == pytest.approx(2.5 * peak / 127, rel=1e-6)
+            assert info.scale == pytest.approx(3.0 * half_range / 127, rel=1e-6)
         exact = compare_with_ort(result.path, build, fast)
         assert exact["total_mismatches"] == 0 and exact["logits_identical"]
         interp = Int8Interpreter(build.payload, batch=32, count_saturation=True)
@@ -66,7 +68,7 @@ def test_headroom_widens_the_input_and_stays_bit_exact(fp32_model: Path, tmp_pat
         assert interp.saturation is not None
         clipped[name] = interp.saturation.fraction(build.payload.input_tensor)
     assert clipped["plain"] > 0.001  # the calibrated range clamps the wider inputs ...
-    assert clipped["wide"] == 0.0  # ... 2.5 × the calibration peak does not
+    assert clipped["wide"] == 0.0  # ... 3 × that range does not
 
 
 def test_headroom_must_be_a_factor_of_at_least_one() -> None:

@@ -140,6 +140,12 @@ def test_cli_export_of_a_pluto_run_prints_its_int8_summary(
         assert (out / name).is_file() and f"{out / name}" in text
     report = json.loads((out / "model_report.json").read_text())
     assert 0.0 <= report["accuracy"]["max_weight_scale_increase"] <= 0.25 + 1e-6
+    acc = report["accuracy"]  # int8 saturation on the test windows (issue 9 §5)
+    assert isinstance(acc["int8_input_clipped_fraction"], float)
+    assert isinstance(acc["int8_max_layer_clipped_fraction"], float)
+    lo, hi = acc["int8_input_range"]
+    assert lo < 0.0 < hi
+    assert acc["int8_max_layer_clipped"] in {la["name"] for la in report["layers"]}
     assert not (out / "int8_parity.json").exists()  # no CNN/LSTM in a pluto run
 
 

@@ -29,7 +29,7 @@ def test_input_quantisation_counts_values_beyond_the_range() -> None:
     assert sat.values[0] == sat.clipped_low[0] == sat.clipped_high[0] == 0
 
 
-def payload(act_min: int) -> Payload:
+def payload(act_min: int, zp_out: int = -3) -> Payload:
     """input [T, 3] → 1×1 conv to 4 channels (multiplier 2^-4 exactly) → take last."""
     rng = np.random.default_rng(0)
     m, s = int8.quantize_multiplier(2.0**-4)
@@ -37,17 +37,18 @@ def payload(act_min: int) -> Payload:
                   rng.integers(-200, 200, C_OUT).astype(np.int32),
                   np.full(C_OUT, m, np.int32), np.full(C_OUT, s, np.int32), act_min=act_min)
     tensors = (TensorInfo("input", (T, C_IN), SCALE_IN, 0),
-               TensorInfo("conv", (T, C_OUT), 0.1, -3), TensorInfo("last", (C_OUT,), 0.1, -3))
+               TensorInfo("conv", (T, C_OUT), 0.1, zp_out),
+               TensorInfo("last", (C_OUT,), 0.1, zp_out))
     return Payload(tensors, (conv, TakeLast("last", 1, 2)), 0, 2)
 
 
-def exact_conv(p: Payload, x: np.ndarray) -> np.ndarray:
+def exact_conv(p: Payload, x: np.ndarray, zp_out: int = -3) -> np.ndarray:
     """The conv's exact output before the clamp: rne((bias + w·q) / 16) + zp, int64."""
     conv = p.layers[0]
     assert isinstance(conv, Conv1D)
     q = int8.quantize(x, SCALE_IN, 0).astype(np.int64)
     acc = q @ conv.weights[:, 0, :].astype(np.int64).T + conv.bias.astype(np.int64)
-    return np.round(acc / 16.0).astype(np.int64) - 3  # acc / 16 is exact in float64
+    return np.round(acc / 16.0).astype(np.int64) + zp_out  # acc / 16 is exact in float64
 
 
 def test_interpreter_counts_clipped_activations_per_layer() -> None:
@@ -78,7 +79,7 @@ def test_interpreter_counts_clipped_activations_per_layer() -> None:
 def test_a_relu_floor_is_not_saturation() -> None:
     rng = np.random.default_rng(1)
     x = rng.normal(0.0, 4.0, (5, T, C_IN)).astype(np.float32)
-    p = payload(act_min=-3)  # the zero point: a ReLU folded into the range
+    p = payload(act_min=-3)  # the output zero point: a ReLU folded into the range
     interp = int8.Int8Interpreter(p, batch=5, count_saturation=True)
     interp.run(x)
     sat = interp.saturation
@@ -86,3 +87,9 @@ def test_a_relu_floor_is_not_saturation() -> None:
     y = exact_conv(p, x)
     assert np.count_nonzero(y < -3) > 0 and sat.clipped_low[1] == 0
     assert sat.clipped_high[1] == np.count_nonzero(y > 127)
+    p = payload(act_min=-128, zp_out=-128)  # a ReLU whose zero point is the int8 floor
+    interp = int8.Int8Interpreter(p, batch=5, count_saturation=True)
+    interp.run(x)
+    assert interp.saturation is not None
+    y = exact_conv(p, x, zp_out=-128)
+    assert np.count_nonzero(y < -128) > 0 and interp.saturation.clipped_low[1] == 0
