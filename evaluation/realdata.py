@@ -26,9 +26,8 @@ from numpy.typing import NDArray
 
 from pluto.evaluation import detectors
 from pluto.recordings import importers
-from pluto.runtime import preprocessing
+from pluto.runtime import preprocessing, timebase
 from pluto.runtime.orientation import OrientationFilter
-from pluto.runtime.timebase import seconds_to_us
 
 F64 = NDArray[np.float64]
 
@@ -36,7 +35,7 @@ F64 = NDArray[np.float64]
 def device_accel(t_s: F64, accel_m_s2: F64, gyro_rad_s: F64, rate_hz: float) -> F64:
     """World-frame, gravity-removed, high-passed acceleration from the device's own filter."""
     filt = OrientationFilter()
-    dt_us = seconds_to_us(np.diff(t_s, prepend=t_s[0] - 1.0 / rate_hz))
+    dt_us = timebase.seconds_to_us(np.diff(t_s, prepend=t_s[0] - 1.0 / rate_hz))
     q = np.array(
         [
             filt.step(int(d), g, a)
@@ -45,7 +44,7 @@ def device_accel(t_s: F64, accel_m_s2: F64, gyro_rad_s: F64, rate_hz: float) -> 
             )
         ]
     )
-    settings = preprocessing.PreprocessSettings(sample_rate_hz=rate_hz)
+    settings = preprocessing.PreprocessSettings(rate_hz=rate_hz)
     return preprocessing.preprocess_batch(q, accel_m_s2, settings)
 
 
@@ -80,7 +79,7 @@ def sanity_rows(
     (and, with ``int8_payload``, the :func:`int8_columns` of the TCN's int8 twin)."""
     rows = []
     stride = max(1, round(0.01 * rate_hz))
-    device = max(1, round(rate_hz / 10.0))
+    device = timebase.device_stride(rate_hz)
     for name, activity, files in importers.find_classyglass(src):
         sub = importers.classyglass_subject(files, name, activity, rate_hz).subject
         t = sub.accel_m_s2.t_s
