@@ -53,8 +53,9 @@ def starts(labels: np.ndarray) -> int:
 def real_windows(src: Path, rate_hz: float, window: int) -> dict[str, np.ndarray]:
     """``{recording: windows [E, window, 3]}`` through the device path, every 10 ms."""
     from pluto.evaluation.realdata import device_accel
-    from pluto.export.windows import window_ends, windows_view
+    from pluto.export.windows import windows_view
     from pluto.recordings import importers
+    from pluto.runtime.ticks import window_ends
 
     out = {}
     for name, activity, files in importers.find_classyglass(src):
@@ -119,7 +120,8 @@ def main() -> None:
 
     from pluto.export import onnx_export, runs
     from pluto.export.pipeline import CALIBRATION_WINDOWS
-    from pluto.export.windows import WindowSet, make_splits, read_recordings, window_ends
+    from pluto.export.windows import WindowSet, make_splits, read_recordings
+    from pluto.runtime.ticks import window_ends
 
     out = args.out or Path(tempfile.mkdtemp(prefix="int8_saturation_"))
     out.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pluto.runtime.errors import ConfigError
 
 CALIBRATION_METHODS = ("minmax", "entropy", "percentile")
-INPUT_HEADROOM = None  # set after bench/int8_saturation.py; see QuantizeSettings
+INPUT_HEADROOM = 1.5  # the input range: 1.5 × the calibrated one (bench/int8_saturation.py)
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,11 @@ class QuantizeSettings:
     network sees — the int8 and fp32 detectors then part ways
     (``bench/int8_saturation.py`` measures the input and activation saturation
     and the fp32-vs-int8 label agreement on real recordings). The price is
-    resolution: each input step is ``range / 127``."""
+    resolution: each input step is ``range / 127``. The default, 1.5, keeps
+    50 % headroom beyond the synthetic calibration range: on the real
+    ClassyGlass head-IMU recordings it was the smallest factor of those
+    measured (1.25, 1.5, 2) that left no input value clamped, at a small cost
+    in fp32-vs-int8 agreement (bench/RESULTS.md, "int8 on real motion")."""
 
     calibrate_method: str = "percentile"
     percentile: float = 99.9

@@ -36,12 +36,12 @@ class MagCalSettings:
     the RMS of ``‖m‖ − B`` over the fit samples (the median vector residual
     for the attitude-aided fit). A 20 µT disturbance changes ``‖m‖`` by up to
     20 µT or the dip by up to ~22° (52 µT field): the magnitude and dip
-    tolerances (6 µT, 5°) catch it while clean noise (~0.5 µT, a degree of
-    tilt error) stays inside. The vector test's tolerances: 4 µT (with a
-    factory soft iron a fitted calibration is good to ~1 µT; the residual
-    runs ~20 % below the true disturbance, which the yaw partly follows),
-    6 µT across the horizontal reference (a yaw error of 5° adds 1.4 µT
-    there); the flag clears after 50 ms of good readings (5 at 100 Hz).
+    tolerances (6 µT, 5°) catch it while clean sensor noise and a degree of
+    tilt error stay inside. The vector test's tolerances: 4 µT (above a
+    fitted calibration's error; the residual runs below the true
+    disturbance, which the yaw partly follows), 6 µT across the horizontal
+    reference (a yaw error of 5° adds 1.4 µT there); the flag clears after
+    50 ms of good readings (5 at 100 Hz).
     Those three were chosen by ``bench/anomaly_settings.py`` (largest
     worst-case slack against the goals, online, over 11 synthetic subjects
     of seeds 0–2: all but the default set's test subject).
