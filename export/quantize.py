@@ -104,6 +104,9 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
     """Quantise ``fp32_model`` (path or bytes) to ``out_path`` calibrated on ``windows``.
 
     ``windows``: ``[N, window_samples, channels]`` float32 training windows (or batches of them).
+    With ``settings.align`` the input range is widened by ``settings.input_headroom``
+    (:func:`~pluto.export.scale_alignment.widen_input_range`, recorded in the
+    result's ``adjustments`` as kind ``"input"``) before the scales are aligned.
     Raises :class:`ModelArtifactError` if the model cannot be quantised to an
     all-integer graph, :class:`ConfigError` for bad windows.
     """
