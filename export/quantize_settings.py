@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pluto.runtime.errors import ConfigError
 
 CALIBRATION_METHODS = ("minmax", "entropy", "percentile")
-INPUT_HEADROOM = None  # set after bench/int8_saturation.py; see QuantizeSettings
+INPUT_HEADROOM = 1.5  # the input range: 1.5 × the calibrated one (bench/int8_saturation.py)
 
 
 @dataclass(frozen=True)
@@ -31,15 +31,19 @@ class QuantizeSettings:
     0 = per Add; ``align`` False keeps ORT's raw scales (then ORT and the payload
     differ near ties, and the input range stays the calibrated one).
 
-    ``input_headroom``: the model input's int8 range is at least ``±headroom ×``
-    the largest |x| of the calibration windows (symmetric, zero point 0), not
-    only the calibrator's percentile range (None: that range alone). The
+    ``input_headroom``: the model input's int8 range is the calibrator's
+    (percentile) range widened ``headroom`` times, symmetric about 0 (zero
+    point 0); None keeps the calibrated range. The
     calibration windows are synthetic; real head motion reaches further
     (faster translations), and an input clamped at ±127 changes the window the
     network sees — the int8 and fp32 detectors then part ways
     (``bench/int8_saturation.py`` measures the input and activation saturation
     and the fp32-vs-int8 label agreement on real recordings). The price is
-    resolution: each input step is ``range / 127``."""
+    resolution: each input step is ``range / 127``. The default, 1.5, keeps
+    50 % headroom beyond the synthetic calibration range: on the real
+    ClassyGlass head-IMU recordings it was the smallest factor of those
+    measured (1.25, 1.5, 2) that left no input value clamped, at a small cost
+    in fp32-vs-int8 agreement (bench/RESULTS.md, "int8 on real motion")."""
 
     calibrate_method: str = "percentile"
     percentile: float = 99.9

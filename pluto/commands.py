@@ -14,7 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from pluto import cmd_sweep
+from pluto import cmd_device_c, cmd_sweep
 
 
 def add_all(sub: Any) -> None:
@@ -106,7 +106,7 @@ def add_all(sub: Any) -> None:
     )
     p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
     p.set_defaults(func=cmd_demo)
-
+    cmd_device_c.add(sub)
     cmd_sweep.add(sub)
 
 
