@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from pluto.evaluation import detectors, figures, metrics, navigation
 from pluto.evaluation.report import Check, DetectorResult, Results, write
 from pluto.recordings import atomic, dataset
-from pluto.runtime.errors import ModelArtifactError, PlutoError
+from pluto.runtime.errors import ModelArtifactError, PlutoError, RecordingFormatError
 
 DEVICE_HZ = 10.0
 EVAL_STRIDE_S = 0.01
@@ -106,17 +106,30 @@ def find_artifacts(root: Path | None) -> Artifacts:
     manifests = [
         m
         for m in sorted(root.rglob("manifest.json"))
-        if "payload" in json.loads(m.read_text()).get("artifacts", {})
+        if isinstance(a := _json_object(m, ModelArtifactError).get("artifacts"), dict)
+        and "payload" in a
     ]
     return Artifacts(found, steps[0] if steps else None, manifests[0].parent if manifests else None)
+
+
+def _json_object(path: Path, error: type[PlutoError]) -> dict[str, Any]:
+    """``path`` read as a JSON object; ``error`` (one line naming the file) if it is not one."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: not readable JSON ({exc}); expected the file as "
+                    "pluto wrote it") from None
+    if not isinstance(data, dict):
+        raise error(f"{path}: JSON {type(data).__name__}; expected an object")
+    return data
 
 
 def data_source(root: Path) -> str:
     """A line saying which data this is (synthetic sets carry ``synth.json``)."""
     meta = Path(root) / "synth.json"
     if meta.is_file():
-        m = json.loads(meta.read_text())
-        s = m.get("settings", {})
+        m = _json_object(meta, RecordingFormatError)
+        s = m["settings"] if isinstance(m.get("settings"), dict) else {}
         return (
             f"synthetic (pluto data synth: generator v{m.get('generator_version')}, "
             f"{s.get('subjects')} subjects, {s.get('minutes')} min, seed {s.get('seed')})"
@@ -133,7 +146,13 @@ def _test_subject(root: Path) -> tuple[dataset.RawSubject, dataset.MdSubject, st
             "(run `pluto data md` to make the md flavour)"
         )
     md = dataset.read_md_subject(md_refs[0].path)
-    raw = dataset.read_raw_subject(next(r for r in raw_refs if r.name == md_refs[0].name).path)
+    same = [r for r in raw_refs if r.name == md_refs[0].name]
+    if not same:
+        raise PlutoError(
+            f"{root}: md/test/{md_refs[0].name}/ has no raw/test/{md_refs[0].name}/ (raw test "
+            f"subjects: {', '.join(r.name for r in raw_refs)}); expected the same subject names "
+            "in both flavours")
+    raw = dataset.read_raw_subject(same[0].path)
     return raw, md, f"test/{md.name}"
 
 

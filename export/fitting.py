@@ -19,16 +19,18 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 from numpy.typing import NDArray
-from torch import Tensor, nn
-from tqdm import tqdm
 
-from pluto.export.models import WindowModel
 from pluto.export.windows import WindowSet
+
+if TYPE_CHECKING:  # torch is the 'train' extra: imported inside the functions that need it
+    import torch
+    from torch import Tensor, nn
+
+    from pluto.export.models import WindowModel
 
 Clock = Callable[[], float]
 
@@ -36,6 +38,8 @@ Clock = Callable[[], float]
 @contextlib.contextmanager
 def seeded(seed: int, threads: int) -> Iterator[None]:
     """Seed torch, use deterministic algorithms and ``threads`` intra-op threads; restore after."""
+    import torch
+
     old_threads = torch.get_num_threads()
     old_det = torch.are_deterministic_algorithms_enabled()
     torch.manual_seed(seed)
@@ -65,6 +69,8 @@ def class_weights(counts: tuple[int, int], mode: str, threshold: float) -> list[
 def predict_logits(model: WindowModel, data: WindowSet, idx: NDArray[np.int64] | None = None,
                    batch_size: int = 1024) -> NDArray[np.float32]:
     """Logits ``[len(idx), 2]`` of windows ``idx`` of ``data`` (default all; eval mode, no grad)."""
+    import torch
+
     model.eval()
     idx = np.arange(len(data)) if idx is None else idx
     out = np.empty((len(idx), 2), np.float32)
@@ -79,6 +85,9 @@ def predict_logits(model: WindowModel, data: WindowSet, idx: NDArray[np.int64] |
 def loss_and_accuracy(logits: NDArray[np.float32], labels: NDArray[np.int64],
                       weights: list[float] | None = None) -> tuple[float, float]:
     """Mean (weighted) cross-entropy and accuracy of ``logits [N, 2]`` vs ``labels [N]``."""
+    import torch
+    import torch.nn.functional as F
+
     if len(labels) == 0:
         return float("nan"), float("nan")
     w = None if weights is None else torch.tensor(weights)
@@ -120,6 +129,10 @@ def fit_window_model(model: WindowModel, optimizer: torch.optim.Optimizer, train
 
     ``deadline`` is a ``clock()`` value after which no further batch starts.
     """
+    import torch
+    import torch.nn.functional as F
+    from tqdm import tqdm
+
     rng = np.random.default_rng(fit.seed)
     w = None if weights is None else torch.tensor(weights)
     schedule = torch.optim.lr_scheduler.ReduceLROnPlateau(

@@ -34,15 +34,19 @@ import hashlib
 import tempfile
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import nn
 
-from pluto.export import models, runs
+from pluto.export import runs
 from pluto.recordings.atomic import write_bytes
 from pluto.runtime.errors import ModelArtifactError
+
+if TYPE_CHECKING:  # torch is the 'train' extra: imported inside the functions that need it
+    import torch
+    from torch import nn
+
+    from pluto.export import models
 
 OPSET = 17
 TOLERANCE = 1e-4
@@ -53,6 +57,8 @@ CLASSES = "stillness,motion"
 def _export_bytes(module: nn.Module, args: tuple[torch.Tensor, ...], input_names: list[str],
                   output_names: list[str], dynamic_axes: dict[str, dict[int, str]] | None
                   ) -> bytes:
+    import torch
+
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore")
         path = Path(tmp) / "model.onnx"
@@ -147,6 +153,8 @@ def _io_spec(sess: Any) -> dict[str, Any]:
 def export_window_model(model: nn.Module, window: int, meta: dict[str, str],
                         rng: np.random.Generator) -> tuple[bytes, dict[str, Any]]:
     """ONNX bytes of a window model and its parity record (max abs diff at batch 1 and 8)."""
+    import torch
+
     model = model.eval()
     data = _export_bytes(model, (torch.zeros(1, window, 3),), ["accel_window"], ["logits"],
                          {"accel_window": {0: "batch"}, "logits": {0: "batch"}})
@@ -169,6 +177,10 @@ def export_logit_lstm_step(lstm: models.LogitLSTM, meta: dict[str, str],
                            rng: np.random.Generator, steps: int = 64
                            ) -> tuple[bytes, dict[str, Any]]:
     """ONNX bytes of the one-step LogitLSTM and its parity record over ``steps`` ticks."""
+    import torch
+
+    from pluto.export import models
+
     lstm = lstm.eval()
     h0, c0 = lstm.zero_state(1)
     data = _export_bytes(models.LogitLSTMStep(lstm), (torch.zeros(1, 2), h0, c0),
@@ -203,6 +215,8 @@ def export_fp32(run_dir: Path, out_dir: Path | None = None, *, seed: int = 0,
     :class:`ModelArtifactError` for a missing/corrupt run or a parity failure.
     """
     import onnx
+
+    from pluto.export import models
 
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir

@@ -75,8 +75,13 @@ def export_run(
     overwrite: bool = False,
     progress: bool = True,
 ) -> ExportSummary:
-    """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
-    from pluto.export import onnx_export, runs
+    """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written.
+
+    Raises :class:`PlutoError` (one line) if the ``train`` extra is not installed.
+    """
+    from pluto.export import onnx_export, require_train_extra, runs
+
+    require_train_extra("pluto export")
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
     from pluto.export.report import compare_with_ort, model_report, parity, write_report

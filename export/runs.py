@@ -24,15 +24,15 @@ import json
 import platform
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import nn
 
-from pluto.export import models
 from pluto.recordings.atomic import write_bytes
 from pluto.runtime.errors import ModelArtifactError
+
+if TYPE_CHECKING:  # torch is the 'train' extra: imported inside the functions that need it
+    from torch import nn
 
 RUN_FORMAT = "pluto-run/1"
 CONFIG = "config.json"
@@ -47,9 +47,8 @@ def versions() -> dict[str, str]:
     import pluto
 
     out = {"python": sys.version.split()[0], "platform": platform.platform(),
-           "numpy": np.__version__, "torch": torch.__version__,
-           "pluto": getattr(pluto, "__version__", "unknown")}
-    for name in ("onnx", "onnxruntime"):
+           "numpy": np.__version__, "pluto": getattr(pluto, "__version__", "unknown")}
+    for name in ("torch", "onnx", "onnxruntime"):
         try:
             out[name] = __import__(name).__version__
         except ImportError:
@@ -63,6 +62,8 @@ def sha256(path: Path) -> str:
 
 def save_checkpoint(path: Path, model: nn.Module) -> str:
     """Write ``model.state_dict()`` to ``path``; returns its SHA-256."""
+    import torch
+
     buf = io.BytesIO()
     torch.save(model.state_dict(), buf)
     write_bytes(path, buf.getvalue())
@@ -99,6 +100,15 @@ def load_config(run_dir: Path) -> dict[str, Any]:
         raise ModelArtifactError(f"{path}: format {found!r}; expected {RUN_FORMAT!r}")
     if not isinstance(config.get("stages"), dict) or not config["stages"]:
         raise ModelArtifactError(f"{path}: no 'stages'; expected at least one trained model")
+    windows = config.get("windows")
+    if not isinstance(windows, dict):
+        raise ModelArtifactError(f"{path}: no 'windows'; expected the window settings "
+                                 "`pluto train` records (window_samples, rate_hz, ...)")
+    for key, kind in (("window_samples", int), ("rate_hz", float), ("device_stride_s", float)):
+        value = windows.get(key)
+        if isinstance(value, bool) or not isinstance(value, kind | int) or not value > 0:
+            raise ModelArtifactError(f"{path}: windows.{key}={value!r}; expected a positive "
+                                     f"{kind.__name__}")
     return config
 
 
@@ -108,16 +118,32 @@ def load_stage(run_dir: Path, stage: str, config: dict[str, Any] | None = None) 
     Raises :class:`ModelArtifactError` if the stage, its checkpoint or its
     settings are missing, corrupt, or do not match each other.
     """
+    import torch
+
+    from pluto.export import models
+
     run_dir = Path(run_dir)
     config = load_config(run_dir) if config is None else config
     entry = config["stages"].get(stage)
     if entry is None:
         raise ModelArtifactError(
             f"{run_dir / CONFIG}: no stage {stage!r}; expected one of {sorted(config['stages'])}")
+    fields = ("arch", "settings", "checkpoint", "sha256")
+    if not isinstance(entry, dict) or not all(k in entry for k in fields):
+        raise ModelArtifactError(f"{run_dir / CONFIG}: stage {stage!r} is not an object with "
+                                 f"{', '.join(fields)}; expected a run folder from `pluto train`")
+    if not isinstance(entry["checkpoint"], str) or Path(entry["checkpoint"]).name != \
+            entry["checkpoint"]:
+        raise ModelArtifactError(f"{run_dir / CONFIG}: stage {stage!r} checkpoint "
+                                 f"{entry['checkpoint']!r}; expected a file name in the run folder")
     path = run_dir / entry["checkpoint"]
     if not path.is_file():
         raise ModelArtifactError(f"{path}: checkpoint missing")
-    if entry.get("sha256") and sha256(path) != entry["sha256"]:
+    if not isinstance(entry["sha256"], str) or len(entry["sha256"]) != 64:
+        raise ModelArtifactError(f"{run_dir / CONFIG}: stage {stage!r} sha256 "
+                                 f"{entry['sha256']!r}; expected the 64-hex-digit SHA-256 of "
+                                 f"{entry['checkpoint']} (an unverified checkpoint is not loaded)")
+    if sha256(path) != entry["sha256"]:
         raise ModelArtifactError(f"{path}: SHA-256 differs from config.json; file changed")
     try:
         settings = models.settings_from_dict(entry["arch"], entry["settings"])

@@ -27,13 +27,11 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import nn
 
-from pluto.export import models, runs, stage2
+from pluto.export import require_train_extra, runs
 from pluto.export.fitting import (
     Clock,
     FitSettings,
@@ -44,8 +42,14 @@ from pluto.export.fitting import (
     seeded,
 )
 from pluto.export.windows import DEFAULT_WINDOWS, Splits, WindowSettings, make_splits, samples
-from pluto.recordings.atomic import output_dir
-from pluto.runtime.errors import ConfigError, ModelArtifactError, PlutoError
+from pluto.recordings.atomic import check_output_dir, output_dir
+from pluto.runtime.errors import ConfigError, ModelArtifactError
+
+if TYPE_CHECKING:  # torch is the 'train' extra: models/stage2 import it, so they load lazily
+    import torch
+    from torch import nn
+
+    from pluto.export import models
 
 MODEL_NAMES = ("tcn", "cnn", "lstm", "pluto")
 WEIGHTING = ("auto", "none", "balanced")
@@ -157,6 +161,8 @@ def _seconds_per_window(model: models.WindowModel, splits: Splits, clock: Clock)
 
 
 def _optimizer(arch: str, model: nn.Module, lr: float) -> torch.optim.Optimizer:
+    import torch
+
     if arch == "lstm":
         return torch.optim.RMSprop(model.parameters(), lr=lr)
     return torch.optim.Adam(model.parameters(), lr=lr)
@@ -168,6 +174,8 @@ def _fit_stage1(arch: str, preset: str, overrides: dict[str, Any], splits: Split
                 ) -> tuple[models.WindowModel, models.ModelSettings, dict[str, Any],
                            list[dict[str, Any]]]:
     """Train the window model; stops in time to leave the later steps their measured share."""
+    from pluto.export import models
+
     settings = models.settings_for(arch, preset, **overrides)
     model = models.build_from_settings(settings, splits.window)
     assert isinstance(model, models.WindowModel)
@@ -191,6 +199,8 @@ def _fit_stage2(tcn: models.WindowModel, splits: Splits, ws: WindowSettings, ts:
                 preset: str, weights: list[float] | None, progress: bool, clock: Clock,
                 end: float) -> tuple[models.LogitLSTM, dict[str, Any], list[dict[str, Any]]]:
     """Train the LogitLSTM on the frozen TCN's logits; leaves the final evaluation its share."""
+    from pluto.export import models, stage2
+
     device = samples(ws.device_stride_s, splits.rate_hz)
     fine = _phase_stride(splits, device)
     train_seqs, val_seqs = [], []
@@ -225,6 +235,8 @@ def _fit_stage2(tcn: models.WindowModel, splits: Splits, ws: WindowSettings, ts:
 
 def _evaluate(stages: dict[str, nn.Module], arch: str, splits: Splits, ws: WindowSettings,
               weights: list[float] | None) -> dict[str, Any]:
+    from pluto.export import models, stage2
+
     model = stages[arch]
     assert isinstance(model, models.WindowModel)
     final: dict[str, Any] = {}
@@ -266,8 +278,12 @@ def train(model_name: str, data_root: Path, out_dir: Path, *, epochs: int | None
     is only read for the time budget and the recorded durations.
     Raises :class:`ConfigError` (bad settings), :class:`RecordingFormatError`
     (missing/malformed data), :class:`ModelArtifactError` (bad ``tcn_run``) and
-    :class:`PlutoError` if ``out_dir`` exists and is not empty without ``overwrite``.
+    :class:`PlutoError` if ``out_dir`` exists and is not empty without ``overwrite``,
+    or if torch (the ``train`` extra) is not installed.
     """
+    require_train_extra("pluto train")
+    from pluto.export import models
+
     if model_name not in MODEL_NAMES:
         raise ConfigError(f"model {model_name!r}: expected one of {MODEL_NAMES}")
     changes: dict[str, Any] = {k: v for k, v in (("epochs", epochs), ("max_minutes", max_minutes),
@@ -279,13 +295,14 @@ def train(model_name: str, data_root: Path, out_dir: Path, *, epochs: int | None
     if tcn_run is not None and model_name != "pluto":
         raise ConfigError("tcn_run is only used with model 'pluto'")
     out_dir = Path(out_dir)
-    if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:  # fail before training
-        raise PlutoError(f"{out_dir}: output folder exists and is not empty "
-                         "(use --force to replace it)")
+    check_output_dir(out_dir, overwrite=overwrite)  # fail before training
     tcn_config = runs.load_config(tcn_run) if tcn_run is not None else None
-    if tcn_config is not None:
-        windows = WindowSettings(**{k: v for k, v in tcn_config["windows"].items()
-                                    if k in WindowSettings.__dataclass_fields__})
+    if tcn_config is not None:  # load_config checked that "windows" is an object
+        try:
+            windows = WindowSettings(**{k: v for k, v in tcn_config["windows"].items()
+                                        if k in WindowSettings.__dataclass_fields__})
+        except (ConfigError, TypeError) as exc:
+            raise ModelArtifactError(f"{tcn_run}/{runs.CONFIG}: windows: {exc}") from None
     started = clock()
     end = started + ts.max_minutes * 60.0 if ts.max_minutes > 0 else float("inf")
     with seeded(ts.seed, ts.threads):

@@ -103,6 +103,9 @@ def add_all(sub: Any) -> None:
         "../shared/data/classyglass_head_imu if it exists)",
     )
     p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
+    p.add_argument(
+        "--force", action="store_true", help="write into an --out folder the demo did not make"
+    )
     p.set_defaults(func=cmd_demo)
 
 
@@ -131,7 +134,9 @@ def cmd_md(args: argparse.Namespace) -> int:
     from pluto.runtime.preprocessing import DEFAULT_PREPROCESS_SETTINGS
 
     settings = labels.LabelSettings(args.threshold, args.smoothing)
-    cutoff = args.highpass or DEFAULT_PREPROCESS_SETTINGS.highpass_cutoff_hz
+    cutoff = (
+        DEFAULT_PREPROCESS_SETTINGS.highpass_cutoff_hz if args.highpass is None else args.highpass
+    )
     out, problems = md.convert(
         args.raw,
         args.out,
@@ -262,5 +267,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         real = args.real_data
     else:
         real = demo.DEFAULT_REAL_DATA if demo.DEFAULT_REAL_DATA.is_dir() else None
-    demo.run(args.out, quick=args.quick, seed=args.seed, progress=_progress(), real_data=real)
+    demo.run(
+        args.out, quick=args.quick, seed=args.seed, progress=_progress(), real_data=real,
+        force=args.force,
+    )
     return 0

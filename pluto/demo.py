@@ -4,7 +4,9 @@ Stages in data-flow order: synthetic recordings → train Pluto (TCN + logit
 LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
 report) → [firmware simulation and hardware-in-the-loop replay slot in here
 when they are built] → evaluation report. Nothing needs hardware, a network
-or a GPU. Everything goes under ``out`` (replaced on each run).
+or a GPU. Everything goes under ``out`` (replaced on each run). ``out``
+must be new, empty, or a folder an earlier demo wrote (it holds
+:data:`MARKER`); any other folder is refused unless ``force``.
 
 With ``real_data`` (the CLI passes :data:`DEFAULT_REAL_DATA` when that folder
 exists) the report gets the real-data sanity section: the demo's detectors on
@@ -13,13 +15,15 @@ the real ClassyGlass head-IMU recordings.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from pluto.recordings import info
+from pluto.recordings import atomic, info
 from pluto.recordings.synth.generate import write_dataset
 from pluto.recordings.synth.profile import SynthSettings
+from pluto.runtime.errors import PlutoError
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,9 @@ QUICK = DemoSettings(
 # the real head-IMU recordings next to this checkout, in the team's workspace layout
 DEFAULT_REAL_DATA = Path("../shared/data/classyglass_head_imu")
 
+# the file that marks a folder as the demo's own, so a rerun may replace what is in it
+MARKER = "pluto_demo.json"
+
 NOT_BUILT = (
     ("firmware simulation", "cycle-counted MCU simulation of the firmware (not built yet)"),
     ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
@@ -54,18 +61,42 @@ def _stage(k: int, text: str) -> float:
     return time.perf_counter()
 
 
+def check_out(out: Path, *, force: bool = False) -> None:
+    """Refuse ``out`` unless it is new, empty, the demo's own (holds :data:`MARKER`) or ``force``.
+
+    Raises :class:`PlutoError` (also when ``out`` is an existing file).
+    """
+    out = Path(out)
+    atomic.check_output_dir(out, overwrite=True)
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file() and not force:
+        raise PlutoError(
+            f"{out}: folder exists, is not empty and was not written by `pluto demo` (no "
+            f"{MARKER}); the demo replaces data/, runs/pluto/, artifacts/pluto/ and report/ "
+            "in it: choose another --out, or pass --force"
+        )
+
+
 def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
-        real_data: Path | None = None) -> dict[str, Path]:
-    """Run every stage into ``out``; returns the paths written, by name."""
+        real_data: Path | None = None, force: bool = False) -> dict[str, Path]:
+    """Run every stage into ``out``; returns the paths written, by name.
+
+    ``out`` is checked first (:func:`check_out`; ``force`` lets the demo write into a
+    folder it did not make), and the torch extra too, before anything is written.
+    """
     from pluto.evaluation import navigation
     from pluto.evaluation.run import evaluate
+    from pluto.export import require_train_extra
     from pluto.export.pipeline import export_run
     from pluto.export.train import train
 
     out = Path(out)
+    check_out(out, force=force)
+    require_train_extra("pluto demo")
     d = QUICK if quick else DEMO
     settings = SynthSettings(subjects=d.synth.subjects, minutes=d.synth.minutes, seed=seed)
     written: dict[str, Path] = {}
+    marker = {"written_by": "pluto demo", "quick": quick, "seed": seed}
+    atomic.write_bytes(out / MARKER, (json.dumps(marker) + "\n").encode())
 
     t0 = _stage(
         1,

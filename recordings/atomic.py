@@ -22,10 +22,38 @@ def _umask() -> int:
     return mask
 
 
+def _make_parent(path: Path) -> list[Path]:
+    """Create ``path``'s parent folders, returning those it made (deepest first).
+
+    Raises :class:`PlutoError` if one of them is a file.
+    """
+    made = [p for p in path.parents if not p.exists()]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise PlutoError(
+            f"{path}: a parent of this output is an existing file; expected folders"
+        ) from None
+    return made
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    for folder in folders:  # deepest first; stops at the first one something else wrote into
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+
+
 def write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, then rename)."""
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, then rename).
+
+    Raises :class:`PlutoError` if ``path`` is an existing folder or a parent is a file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise PlutoError(f"{path}: is a folder; expected a file path")
+    _make_parent(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -38,26 +66,41 @@ def write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def check_output_dir(path: Path, *, overwrite: bool = False) -> None:
+    """Refuse ``path`` as an output folder before any work is done.
+
+    Raises :class:`PlutoError` if ``path`` (or a parent) is an existing file,
+    or if it is a non-empty folder and not ``overwrite``.
+    """
+    path = Path(path)
+    for p in (path, *path.parents):
+        if p.exists() and not p.is_dir():
+            what = "names an existing file" if p == path else f"is inside the file {p}"
+            raise PlutoError(f"{path}: output folder {what}; expected a folder path")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise PlutoError(
+            f"{path}: output folder exists and is not empty (use --force to replace it)"
+        )
+
+
 @contextlib.contextmanager
 def output_dir(path: Path, *, overwrite: bool = False) -> Iterator[Path]:
     """Build a folder under a temporary name and rename it to ``path`` on success.
 
-    Raises :class:`PlutoError` if ``path`` exists and is not empty (unless
-    ``overwrite``). On any exception the temporary folder is removed and
-    ``path`` is left as it was.
+    Raises :class:`PlutoError` as :func:`check_output_dir` does. On any
+    exception the temporary folder (and any parent folder made for it) is
+    removed and ``path`` is left as it was.
     """
     path = Path(path)
-    if path.exists() and any(path.iterdir()) and not overwrite:
-        raise PlutoError(
-            f"{path}: output folder exists and is not empty (use --force to replace it)"
-        )
-    path.parent.mkdir(parents=True, exist_ok=True)
+    check_output_dir(path, overwrite=overwrite)
+    made = _make_parent(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
     try:
         yield tmp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        _remove_empty(made)  # the parents this call made, so a failure leaves nothing
         raise
     if path.exists():
         old = path.with_name(f".{path.name}.old-{os.getpid()}")

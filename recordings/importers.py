@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,7 +38,7 @@ from numpy.typing import NDArray
 
 from pluto.recordings import atomic
 from pluto.recordings.dataset import RawSubject, Stream, write_raw_subject
-from pluto.runtime.errors import RecordingFormatError
+from pluto.runtime.errors import ConfigError, RecordingFormatError
 
 F64 = NDArray[np.float64]
 G = 9.80665
@@ -62,22 +63,49 @@ class ImportedSubject:
 
 def _read_metawear(path: Path, stream: str) -> tuple[F64, F64]:
     """``(epoch_s [N], values [N, 3])`` in SI units; raises on a malformed file."""
-    header = path.read_text().splitlines()[0].split(",")
     unit, scale = _UNITS[stream]
+    try:
+        lines = path.read_bytes().decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise RecordingFormatError(
+            f"{path}: not UTF-8 text (byte {exc.start}); expected a MetaWear CSV export"
+        ) from None
+    if not lines:
+        raise RecordingFormatError(
+            f"{path}: empty file; expected a header 'epoch (ms),time,elapsed (s),"
+            f"x-axis {unit},y-axis {unit},z-axis {unit}' and ≥ 10 rows"
+        )
+    header = lines[0].split(",")
     if len(header) != 6 or not header[0].startswith("epoch (ms)") or unit not in header[3]:
         raise RecordingFormatError(
             f"{path}:1: header {','.join(header)!r}; expected 'epoch (ms),time,elapsed (s),"
             f"x-axis {unit},y-axis {unit},z-axis {unit}'"
         )
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=(0, 3, 4, 5), ndmin=2)
+        with warnings.catch_warnings():  # no rows: said below, with the file's name
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(lines[1:], delimiter=",", usecols=(0, 3, 4, 5), ndmin=2)
     except ValueError as exc:
-        raise RecordingFormatError(f"{path}: {exc}; expected numbers in columns 1, 4-6") from exc
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RecordingFormatError(
+            f"{path}: {first}; expected numbers in columns 1, 4-6"
+        ) from None
     if len(data) < 10 or not np.isfinite(data).all() or (np.diff(data[:, 0]) <= 0).any():
         raise RecordingFormatError(
             f"{path}: expected ≥ 10 rows of finite values with increasing 'epoch (ms)'"
         )
     return data[:, 0] / 1000.0, data[:, 1:] * scale
+
+
+MAX_RATE_HZ = 10_000.0
+
+
+def check_rate(rate_hz: float | None) -> None:
+    """Refuse a resampling rate that is not a finite number in (0, :data:`MAX_RATE_HZ`] Hz."""
+    if rate_hz is not None and not (np.isfinite(rate_hz) and 0 < rate_hz <= MAX_RATE_HZ):
+        raise ConfigError(
+            f"--rate {rate_hz!r}: expected a resampling rate in Hz, 0 < rate <= {MAX_RATE_HZ:g}"
+        )
 
 
 def _interp(t_new: F64, t: F64, v: F64) -> F64:
@@ -87,16 +115,27 @@ def _interp(t_new: F64, t: F64, v: F64) -> F64:
 def classyglass_subject(
     files: dict[str, Path], name: str, activity: str, rate_hz: float | None = None
 ) -> ImportedSubject:
-    """Build one raw subject from its Accelerometer/Gyroscope(/Magnetometer) files."""
+    """Build one raw subject from its Accelerometer/Gyroscope(/Magnetometer) files.
+
+    Raises :class:`ConfigError` for a bad ``rate_hz`` and
+    :class:`RecordingFormatError` for a malformed file or streams that do not
+    overlap in time.
+    """
+    check_rate(rate_hz)
     ta, acc = _read_metawear(files["Accelerometer"], "Accelerometer")
     tg, gyr = _read_metawear(files["Gyroscope"], "Gyroscope")
     t0 = ta[0]
     keep = (ta >= tg[0]) & (ta <= tg[-1])
     t = ta[keep]
     acc = acc[keep]
-    if rate_hz is not None:
+    if rate_hz is not None and len(t) >= 2:
         grid = np.arange(t[0], t[-1], 1.0 / rate_hz)
         acc, t = _interp(grid, t, acc), grid
+    if len(t) < 10:
+        raise RecordingFormatError(
+            f"{files['Accelerometer']}: {len(t)} samples inside the gyroscope's time span "
+            f"{tg[0]:.3f}–{tg[-1]:.3f} s (after resampling); expected ≥ 10"
+        )
     gyr = _interp(t, tg, gyr)
     ts = np.round(t - t0, 6) + 0.0
     mag = None
@@ -139,7 +178,12 @@ def find_classyglass(src: Path) -> list[tuple[str, str, dict[str, Path]]]:
 def import_classyglass(
     src: Path, out_root: Path, rate_hz: float | None = None, *, overwrite: bool = False
 ) -> list[ImportedSubject]:
-    """Write ``OUT/raw/test/<name>/`` (+ ``source.json``) for every labelled experiment."""
+    """Write ``OUT/raw/test/<name>/`` (+ ``source.json``) for every labelled experiment.
+
+    Everything is read and checked before anything is written (see
+    :func:`classyglass_subject` for what is raised).
+    """
+    check_rate(rate_hz)
     subjects = [
         classyglass_subject(files, name, act, rate_hz) for name, act, files in find_classyglass(src)
     ]

@@ -23,7 +23,7 @@ from pluto.recordings import dataset, labels
 from pluto.recordings.dataset import MdSubject, RawSubject, Stream
 from pluto.recordings.format import Problem, raise_if_errors
 from pluto.runtime import preprocessing, rotation
-from pluto.runtime.errors import RecordingFormatError
+from pluto.runtime.errors import ConfigError, RecordingFormatError
 
 F64 = NDArray[np.float64]
 DEG = np.pi / 180.0
@@ -109,10 +109,18 @@ def convert(
 
     Everything is read and validated before anything is written; the md
     folder appears only when complete. Returns the md folder and the warnings.
+    Raises :class:`ConfigError` for a cut-off that is not a positive number
+    (checked before anything is read) and :class:`RecordingFormatError`.
     """
     from tqdm import tqdm
 
     from pluto.recordings import atomic
+
+    if not highpass_cutoff_hz > 0.0:  # also refuses NaN; the upper bound needs the IMU rate
+        raise ConfigError(
+            f"--highpass {highpass_cutoff_hz!r}: expected a high-pass cut-off > 0 Hz "
+            f"(default {preprocessing.DEFAULT_PREPROCESS_SETTINGS.highpass_cutoff_hz} Hz)"
+        )
 
     refs = [r for r in dataset.discover(raw_root, "raw") if r.flavour == "raw"]
     if not refs:

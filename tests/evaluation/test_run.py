@@ -47,12 +47,9 @@ def test_cli_eval(small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture
     assert "Acceptance checks" in capsys.readouterr().out
 
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "classyglass_head_imu"
-
-
-@pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data not present")
-def test_real_data_section(small_set: Path, tmp_path: Path) -> None:
-    r = evaluate(small_set, None, tmp_path, navigation.StfSettings(sequences=2), real_data=REAL)
+def test_real_data_section(small_set: Path, tmp_path: Path, classyglass_dir: Path) -> None:
+    r = evaluate(small_set, None, tmp_path, navigation.StfSettings(sequences=2),
+                 real_data=classyglass_dir)
     acts = {row["activity"]: float(row["Otsu motion %"]) for row in r.real_data}
     assert set(acts) == {"sitting", "standing_head_turns", "walking"}
     assert acts["walking"] > acts["sitting"]  # the device path sees walking as motion
@@ -77,3 +74,55 @@ def test_report_folder_is_replaced_whole_and_foreign_folders_are_refused(
         evaluate(tmp_path / "empty", None, tmp_path / "new", navigation.StfSettings(sequences=2))
     assert not (tmp_path / "new").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def _linked_set(small_set: Path, root: Path) -> Path:
+    """A dataset root whose raw/ and md/ are the small set's (symlinks), with no synth.json."""
+    root.mkdir()
+    for flavour in ("raw", "md"):
+        (root / flavour).symlink_to(small_set / flavour, target_is_directory=True)
+    return root
+
+
+def _eval_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    assert main(["eval", "--sequences", "2", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    return err
+
+
+@pytest.mark.parametrize("content", [b"{", b"\xff\xfe", b"[1, 2]"])
+def test_corrupt_synth_json_is_one_line_naming_it(
+        small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        content: bytes) -> None:
+    # used to be a JSONDecodeError traceback
+    root = _linked_set(small_set, tmp_path / "set")
+    (root / "synth.json").write_bytes(content)
+    err = _eval_cli(["--data", str(root), "--out", str(tmp_path / "rep")], capsys)
+    assert "synth.json: " in err and ("not readable JSON" in err or "expected an object" in err)
+    assert not (tmp_path / "rep").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def test_corrupt_manifest_json_is_one_line_naming_it(
+        small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    art = tmp_path / "artifacts" / "pluto"
+    art.mkdir(parents=True)
+    (art / "manifest.json").write_text('{"artifacts": {"payload"')
+    err = _eval_cli(["--data", str(small_set), "--artifacts", str(tmp_path / "artifacts"),
+                     "--out", str(tmp_path / "rep")], capsys)
+    assert "manifest.json: not readable JSON" in err
+    assert not (tmp_path / "rep").exists()
+
+
+def test_md_and_raw_subject_names_that_differ_are_one_line(
+        small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # used to be StopIteration from next(...) over the raw subjects
+    root = tmp_path / "set"
+    (root / "raw" / "test").mkdir(parents=True)
+    (root / "raw" / "test" / "someone_else").symlink_to(
+        small_set / "raw" / "test" / "subject_02", target_is_directory=True)
+    (root / "md").symlink_to(small_set / "md", target_is_directory=True)
+    err = _eval_cli(["--data", str(root), "--out", str(tmp_path / "rep")], capsys)
+    assert "subject_02" in err and "someone_else" in err and "same subject names" in err
+    assert not (tmp_path / "rep").exists()

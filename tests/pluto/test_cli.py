@@ -90,3 +90,59 @@ def test_eval_with_a_missing_real_data_folder_is_a_one_line_error(tmp_path: Path
     )
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "nowhere: real-data folder not found" in proc.stderr
+
+
+def test_demo_refuses_a_folder_it_did_not_write(tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    mine = tmp_path / "mine"
+    (mine / "data").mkdir(parents=True)
+    (mine / "data" / "thesis.tex").write_text("keep me")
+    assert main(["demo", "--quick", "--out", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "was not written by `pluto demo`" in err and "--force" in err
+    assert [p.name for p in mine.rglob("*")] == ["data", "thesis.tex"]
+    taken = tmp_path / "file"
+    taken.write_text("x")
+    assert main(["demo", "--quick", "--out", str(taken)]) == 2
+    assert "names an existing file" in capsys.readouterr().err
+
+
+def test_demo_accepts_its_own_folder_and_force(tmp_path: Path) -> None:
+    from pluto import demo
+
+    own = tmp_path / "own"
+    own.mkdir()
+    (own / demo.MARKER).write_text("{}")
+    (own / "report").mkdir()
+    demo.check_out(own)  # an earlier demo's folder: replaced stage by stage
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "x").write_text("x")
+    demo.check_out(other, force=True)
+    demo.check_out(tmp_path / "new")
+
+
+def test_oserror_and_valueerror_at_the_boundary_are_one_line_naming_the_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from pluto.recordings import info
+
+    def denied(path: Path) -> list[info.SubjectInfo]:
+        raise PermissionError(13, "Permission denied", str(path / "raw" / "x.csv"))
+
+    monkeypatch.setattr(info, "dataset_info", denied)
+    assert main(["data", "info", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"pluto: error: {tmp_path}/raw/x.csv: Permission denied\n"
+
+    def bad_value(path: Path) -> list[info.SubjectInfo]:
+        raise ValueError("could not convert string to float: 'x'\nmore detail")
+
+    monkeypatch.setattr(info, "dataset_info", bad_value)
+    assert main(["data", "info", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"pluto: error: {tmp_path}: ValueError: could not convert string to "
+                   "float: 'x'\n")
+    monkeypatch.setenv("PLUTO_TRACEBACK", "1")
+    with pytest.raises(ValueError, match="could not convert"):
+        main(["data", "info", str(tmp_path)])

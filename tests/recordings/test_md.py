@@ -99,3 +99,27 @@ def test_convert_writes_md_root(small_set: Path, tmp_path: Path) -> None:
             assert (out / split / name / f).read_bytes() == (
                 small_set / "md" / split / name / f
             ).read_bytes()
+
+
+@pytest.mark.parametrize("cutoff", ["0", "-0.5", "nan"])
+def test_cli_refuses_a_highpass_that_is_not_positive(
+        small_set: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], cutoff: str) -> None:
+    # `--highpass 0` used to become the 0.2 Hz default silently (`args.highpass or DEFAULT`)
+    from pluto.cli import main
+
+    out = tmp_path / "conv"
+    argv = ["data", "md", str(small_set / "raw"), "--out", str(out), "--highpass", cutoff]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--highpass" in err
+    assert "expected a high-pass cut-off > 0 Hz" in err
+    assert not out.exists()
+
+
+def test_cli_uses_the_highpass_it_is_given(small_set: Path, tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from pluto.cli import main
+
+    assert main(["data", "md", str(small_set / "raw" / "test"), "--out", str(tmp_path / "c"),
+                 "--highpass", "0.5"]) == 0
+    assert "high-pass 0.5 Hz" in capsys.readouterr().out
