@@ -27,12 +27,12 @@ with H = 1), vectors ``[C]``; each with a float32 ``scale`` and an int8
 ``PLT8``, version, sizes, CRC-32 of all after it), tensor table (40 B each),
 layer table (80 B each), data (weights, biases, multipliers, shifts).
 
-**Manifest** ``manifest.json``: ``format`` (:data:`MANIFEST_FORMAT`),
-``artifacts`` (role → ``{"file", "bytes", "sha256"}``), ``payload`` (the
-binary's role), ``input``/``output`` specs with quantisation, ``layers``, tool
-versions. :func:`load_bundle` refuses with :class:`ModelArtifactError`, saying
-what differs, another format, a missing file, a size or SHA-256 that differs,
-and a payload that disagrees with its manifest. Nothing is loaded silently.
+**Manifest** ``manifest.json``: ``format`` (:data:`MANIFEST_FORMAT`), ``artifacts`` (role →
+``{"file", "bytes", "sha256"}``), ``payload`` (the binary's role), ``input``/``output``
+specs with quantisation, ``layers``, tool versions. :func:`load_bundle` refuses with
+:class:`ModelArtifactError`, saying what differs, another format, a missing file, a size or
+SHA-256 that differs, a malformed value, and a payload that disagrees with its manifest.
+Nothing is loaded silently.
 """
 
 from __future__ import annotations
@@ -348,7 +348,7 @@ def verify_artifacts(manifest: dict[str, Any], folder: Path, source: str) -> Non
     if not isinstance(artifacts, dict) or not artifacts:
         raise ModelArtifactError(f"{source}: no 'artifacts'; expected role → file entries")
     for role, entry in artifacts.items():
-        path = folder / str(entry.get("file", ""))
+        path = folder / str(entry.get("file", "") if isinstance(entry, dict) else "")
         if not path.is_file():
             raise ModelArtifactError(f"{path}: missing ({source} lists it as {role!r})")
         size, want = path.stat().st_size, entry.get("bytes")
@@ -364,9 +364,7 @@ def verify_artifacts(manifest: dict[str, Any], folder: Path, source: str) -> Non
 def load_bundle(path: Path) -> Bundle:
     """Load and verify a payload bundle from its folder or its ``manifest.json``.
 
-    Raises :class:`ModelArtifactError` for a missing/unreadable manifest, another
-    format version, any artefact that is missing or differs from the manifest,
-    or a payload that is corrupt or disagrees with the manifest.
+    Raises :class:`ModelArtifactError` in every case the module docstring lists.
     """
     path = Path(path)
     manifest_path = path / MANIFEST if path.is_dir() else path
@@ -380,20 +378,22 @@ def load_bundle(path: Path) -> Bundle:
     source = str(manifest_path)
     if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
         got = manifest.get("format") if isinstance(manifest, dict) else None
-        raise ModelArtifactError(f"{source}: format {got!r}; this runtime reads "
-                                 f"{MANIFEST_FORMAT!r}")
+        raise ModelArtifactError(f"{source}: format {got!r}; expected {MANIFEST_FORMAT!r}")
     verify_artifacts(manifest, manifest_path.parent, source)
     role = manifest.get("payload")
-    if role not in manifest["artifacts"]:
+    if not isinstance(role, str) or role not in manifest["artifacts"]:
         raise ModelArtifactError(f"{source}: 'payload' role {role!r} is not among the artifacts")
     blob_path = manifest_path.parent / manifest["artifacts"][role]["file"]
     payload = decode_payload(blob_path.read_bytes(), str(blob_path))
-    for what, t in (("input", payload.input_tensor), ("output", payload.output_tensor)):
-        q, tensor = manifest.get(what, {}).get("quantization", {}), payload.tensors[t]
-        if (q.get("scale"), q.get("zero_point")) != (tensor.scale, tensor.zero_point):
-            raise ModelArtifactError(f"{source}: {what} quantisation {q} differs from the "
-                                     f"payload's (scale {tensor.scale!r}, zp {tensor.zero_point})")
-    names = [entry.get("name") for entry in manifest.get("layers", [])]
+    try:  # AttributeError/TypeError: a value of another JSON type than pluto export writes
+        for what, t in (("input", payload.input_tensor), ("output", payload.output_tensor)):
+            q, tensor = manifest.get(what, {}).get("quantization", {}), payload.tensors[t]
+            if (q.get("scale"), q.get("zero_point")) != (tensor.scale, tensor.zero_point):
+                raise ModelArtifactError(f"{source}: {what} quantisation {q} differs from "
+                                         f"the payload's ({tensor.scale!r}, {tensor.zero_point})")
+        names = [entry.get("name") for entry in manifest.get("layers", [])]
+    except (AttributeError, TypeError) as exc:
+        raise ModelArtifactError(f"{source}: malformed ({exc})") from None
     if names != [layer.name for layer in payload.layers]:
         raise ModelArtifactError(f"{source}: layer list {names} differs from the payload's "
                                  f"{[layer.name for layer in payload.layers]}")

@@ -74,6 +74,7 @@ def test_synth_md_and_demo_quick(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert listed and all(Path(p).exists() for p in listed)
     from pluto.demo import DEFAULT_REAL_DATA
 
+    _key_figures_are_plausible(tmp_path / "demo", text)
     report = (tmp_path / "demo" / "report" / "report.md").read_text()
     # run from the checkout: the real recordings beside it go into the report when present
     assert ("Real-data sanity check" in report) == DEFAULT_REAL_DATA.is_dir()
@@ -146,3 +147,29 @@ def test_oserror_and_valueerror_at_the_boundary_are_one_line_naming_the_file(
     monkeypatch.setenv("PLUTO_TRACEBACK", "1")
     with pytest.raises(ValueError, match="could not convert"):
         main(["data", "info", str(tmp_path)])
+
+
+def _key_figures_are_plausible(out: Path, text: str) -> None:
+    """The quick demo's figures (measured, seed 0: Otsu 0.724; TCN fp32 0.571, int8 0.569;
+    drift KF+STF 68 %, oracle+STF 42 %; flash 34,592 B, RAM 11,184 B). The quick demo
+    trains for one epoch, so its networks are near chance; what must hold regardless is
+    checked here: the classical detector's range, int8 fidelity and kernel exactness, the
+    tracking-failure experiment's direction, and an MCU-sized payload."""
+    rep = json.loads((out / "report" / "report.json").read_text())
+    acc = {d["name"]: d["classification"]["accuracy"] for d in rep["detectors"]}
+    assert set(acc) >= {"Otsu", "TCN (ORT)", "TCN int8 (ORT)", "TCN int8 (kernels)",
+                        "Pluto fp32 (ORT)", "Pluto int8 (kernels)"}, acc
+    for name, value in acc.items():
+        assert f"{name:22s} accuracy {value:.3f}" in text  # printed as key figures
+    assert 0.65 <= acc["Otsu"] <= 0.85, acc
+    assert acc["TCN int8 (kernels)"] == acc["TCN int8 (ORT)"]  # bit-exact kernels
+    assert abs(acc["TCN int8 (ORT)"] - acc["TCN (ORT)"]) <= 0.02, acc
+    drift = {r["condition"]: r["mean_pct"] for r in rep["drift"]}
+    assert drift["KF, STF"] > 10 * drift["KF, no STF"], drift  # tracking failure hurts
+    assert drift["Oracle, STF"] < drift["KF, STF"], drift  # true stillness helps
+    model = json.loads((out / "artifacts" / "pluto" / "model_report.json").read_text())
+    assert model["accuracy"]["label_agreement"] >= 0.95, model["accuracy"]
+    flash = model["totals"]["flash_bytes"]["total"]
+    ram = model["totals"]["activation_ram_bytes"]["total"]
+    assert 10_000 < flash < 256_000 and 1_000 < ram < 64_000, (flash, ram)
+    assert f"flash {flash:,} B, activation RAM {ram:,} B" in text

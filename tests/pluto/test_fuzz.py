@@ -247,7 +247,7 @@ def test_mutated_export_listings_through_pluto_eval(tiny_set: Path, exported: tu
         folder = Path(tmp) / "artifacts" / "pluto"
         shutil.copytree(art, folder)
         path = folder / data.draw(st.sampled_from(["manifest.json", "onnx_fp32.json",
-                                                   "int8_parity.json", "payload.bin"]))
+                                                   "int8_parity.json", "detector_int8.bin"]))
         if path.is_file():
             mutate = mutate_json if path.suffix == ".json" else mutate_bytes
             path.write_bytes(mutate(path.read_bytes(), data.draw))

@@ -42,6 +42,10 @@ def test_timing_temperature_and_mocap_defects(infos: list[info.SubjectInfo]) -> 
 
 def test_classical_difficulty_anchor(default_set: Path) -> None:
     # DESIGN.md / issue: a per-sample global threshold must score below 0.85 on the
-    # test subject, and the 0.2 s average below 0.90, or the generator is too easy.
-    assert difficulty.global_threshold(default_set, 0.0).test_accuracy < 0.85
-    assert difficulty.global_threshold(default_set, 0.2).test_accuracy < 0.90
+    # test subject, and the 0.2 s average below 0.90, or the generator is too easy;
+    # and at least 0.65 (issue 9 §4), or it is too hard: motion the IMU cannot see, or a
+    # generator of noise, on which one threshold scores about the majority class share
+    per_sample = difficulty.global_threshold(default_set, 0.0).test_accuracy
+    averaged = difficulty.global_threshold(default_set, 0.2).test_accuracy
+    assert 0.65 <= per_sample < 0.85, per_sample
+    assert 0.65 <= averaged < 0.90, averaged
