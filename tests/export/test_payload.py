@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -21,11 +23,13 @@ from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ModelArtifactError
 from pluto.runtime.int8 import Int8Interpreter
 from pluto.runtime.mcu import PROFILES
-from tests.export.test_quantize import Tiny, make_tiny
+
+if TYPE_CHECKING:  # the fixture's type; the fixture itself is in conftest.py
+    from tests.export.conftest import Tiny
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
+def tiny(tmp_path_factory: pytest.TempPathFactory, make_tiny: Callable[..., Tiny]) -> Tiny:
     return make_tiny(tmp_path_factory.mktemp("tiny_payload"), seed=1)
 
 
@@ -144,7 +148,7 @@ def test_skip_tensor_stays_alive_across_its_block(tiny: Tiny) -> None:
         assert skip[0] + skip[1] <= other[0] or other[0] + other[1] <= skip[0]
 
 
-def test_default_tcn_fits_the_mcu_budget(tmp_path: Path) -> None:
+def test_default_tcn_fits_the_mcu_budget(tmp_path: Path, make_tiny: Callable[..., Tiny]) -> None:
     from pluto.export.models import DEFAULT_TCN
 
     big = make_tiny(tmp_path, channels=DEFAULT_TCN.channels, window=100,

@@ -8,60 +8,28 @@ random windows: every int8 tensor must be identical (chained and per layer).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 from pluto.export.int8_calibration import calibration_reader
-from pluto.export.payload import REQUANT_EXACT_BITS, PayloadBuild, build_payload
-from pluto.export.quantize import QuantizeResult, quantize_int8
+from pluto.export.payload import REQUANT_EXACT_BITS, build_payload
+from pluto.export.quantize import quantize_int8
 from pluto.export.quantize_settings import QuantizeSettings
 from pluto.export.report import compare_with_ort, ort_logits, parity
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.int8 import Int8Interpreter
 
-WINDOW = 32
+if TYPE_CHECKING:  # the fixture's type; the fixture itself is in conftest.py
+    from tests.export.conftest import Tiny
 
-
-@dataclass
-class Tiny:
-    """A quantised tiny TCN: fp32 and int8 ONNX paths, the quantisation result, the payload."""
-
-    fp32: Path
-    result: QuantizeResult
-    build: PayloadBuild
-    windows: np.ndarray
-    model: object
-
-
-def make_tiny(folder: Path, channels: int = 8, window: int = WINDOW, seed: int = 0,
-              dilations: tuple[int, ...] = (1, 2, 4, 8), kernel_size: int = 3) -> Tiny:
-    """Build, export (torch helper's exporter), quantise and convert a TCN (small by default)."""
-    import torch
-
-    from pluto.export.models import TCN
-    from pluto.export.onnx_export import export_window_model
-
-    torch.manual_seed(seed)
-    model = TCN(channels=channels, kernel_size=kernel_size, dilations=dilations,
-                window_samples=window).eval()
-    rng = np.random.default_rng(seed)
-    data, _ = export_window_model(model, window, {"stage": "tcn"}, rng)
-    fp32 = folder / "tcn.onnx"
-    folder.mkdir(parents=True, exist_ok=True)
-    fp32.write_bytes(data)
-    t = np.arange(window)[None, :, None]
-    calib = (rng.normal(0, 1.5, (256, window, 3)) * (1 + np.sin(t / 5.0))).astype(np.float32)
-    result = quantize_int8(fp32, folder / "tcn_int8.onnx", calib,
-                           QuantizeSettings(batch_windows=32))
-    test = (rng.normal(0, 1.5, (300, window, 3)) * (1 + np.sin(t / 5.0))).astype(np.float32)
-    return Tiny(fp32, result, build_payload(result.path), test, model)
-
+WINDOW = 32  # the tiny TCN's window (build_tiny's default)
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
+def tiny(tmp_path_factory: pytest.TempPathFactory, make_tiny: Callable[..., Tiny]) -> Tiny:
     return make_tiny(tmp_path_factory.mktemp("tiny"))
 
 

@@ -8,14 +8,16 @@ a loop-by-loop convolution.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 import pytest
 
 from pluto.runtime import int8
 from pluto.runtime.errors import ConfigError, ModelArtifactError
-from pluto.runtime.payload_format import Add, Conv1D, Dense, Payload, TakeLast, TensorInfo
+from pluto.runtime.payload_format import Add, Conv1D, Payload, TensorInfo
 
 TFLM_GOLDEN = [  # value → (multiplier, shift), TFLM quantization_util_test.cc
     (0.0, (0, 0)), (0.125, (1073741824, -2)), (0.25, (1073741824, -1)),
@@ -125,19 +127,10 @@ def _loop_conv(x: np.ndarray, layer: Conv1D, zp_in: int, zp_out: int) -> np.ndar
     return out
 
 
-def _random_conv(rng: np.random.Generator, c_in: int, c_out: int, k: int, d: int
-                 ) -> Conv1D:
-    mult, shift = zip(*(int8.quantize_multiplier(float(r))
-                        for r in rng.uniform(5e-4, 4e-3, c_out)), strict=True)
-    return Conv1D("conv", 0, 1, rng.integers(-127, 128, (c_out, k, c_in)).astype(np.int8),
-                  rng.integers(-3000, 3000, c_out).astype(np.int32),
-                  np.array(mult, np.int32), np.array(shift, np.int32), d, (k - 1) * d, 0,
-                  act_min=-128)
-
-
-def test_conv1d_matches_loop_reference_with_padding_and_dilation() -> None:
+def test_conv1d_matches_loop_reference_with_padding_and_dilation(
+        make_random_conv: Callable[..., Any]) -> None:
     rng = np.random.default_rng(3)
-    layer = _random_conv(rng, 5, 4, 3, 2)
+    layer = make_random_conv(rng, 5, 4, 3, 2)
     x = rng.integers(-128, 128, (2, 12, 5)).astype(np.int8)
     got = int8.conv1d(x, layer, zp_in=-7, zp_out=-128)
     assert got.dtype == np.int8
@@ -145,9 +138,9 @@ def test_conv1d_matches_loop_reference_with_padding_and_dilation() -> None:
     assert int8.accumulator_bound(layer.weights, -7) < 2**24  # float32 dot is exact here
 
 
-def test_float64_dot_path_is_exact_for_large_fan_in() -> None:
+def test_float64_dot_path_is_exact_for_large_fan_in(make_random_conv: Callable[..., Any]) -> None:
     rng = np.random.default_rng(4)
-    layer = _random_conv(rng, 600, 2, 3, 1)  # bound ≥ 2^24 → float64 accumulation
+    layer = make_random_conv(rng, 600, 2, 3, 1)  # bound ≥ 2^24 → float64 accumulation
     layer = Conv1D(**{**layer.__dict__, "weights": np.full((2, 3, 600), 127, np.int8)})
     assert int8.accumulator_bound(layer.weights, 0) >= 2**24
     x = rng.integers(-128, 128, (1, 6, 600)).astype(np.int8)
@@ -172,26 +165,10 @@ def test_add_modes_against_scalar_formulas() -> None:
         int8.add(a, b, layer, zps, "tflm")
 
 
-def tiny_payload(rng: np.random.Generator, t: int = 16) -> Payload:
-    """conv → conv → add(skip) → take_last → dense, 3 → 6 channels, random parameters."""
-    conv1 = _random_conv(rng, 3, 6, 3, 1)
-    conv1 = Conv1D(**{**conv1.__dict__, "input": 0, "output": 1})
-    skip = _random_conv(rng, 3, 6, 1, 1)
-    skip = Conv1D(**{**skip.__dict__, "name": "skip", "input": 0, "output": 2, "act_min": -128})
-    m, s = int8.quantize_multiplier(0.004)
-    dense = Dense("head", 4, 5, rng.integers(-127, 128, (2, 6)).astype(np.int8),
-                  np.array([10, -10], np.int32), np.array([m, m], np.int32),
-                  np.array([s, s], np.int32))
-    tensors = (TensorInfo("input", (t, 3), 0.05, 2), TensorInfo("conv", (t, 6), 0.02, -128),
-               TensorInfo("skip", (t, 6), 0.03, 5), TensorInfo("add", (t, 6), 0.04, -128),
-               TensorInfo("last", (6,), 0.04, -128), TensorInfo("head", (2,), 0.1, 0))
-    layers = (conv1, skip, Add("add", 1, 2, 3, 4096, 6144, 13), TakeLast("last", 3, 4), dense)
-    return Payload(tensors, layers, 0, 5)
-
-
-def test_interpreter_batch_and_single_window_agree_and_expose_tensors() -> None:
+def test_interpreter_batch_and_single_window_agree_and_expose_tensors(
+        make_tiny_payload: Callable[..., Any]) -> None:
     rng = np.random.default_rng(6)
-    payload = tiny_payload(rng)
+    payload = make_tiny_payload(rng)
     x = rng.normal(0, 2, (10, 16, 3)).astype(np.float32)
     batched = int8.Int8Interpreter(payload, batch=4)
     logits, kept = batched.run(x, keep=True)
@@ -206,9 +183,9 @@ def test_interpreter_batch_and_single_window_agree_and_expose_tensors() -> None:
     assert kept["conv"].min() >= -128 and set(kept) == {t.name for t in payload.tensors}
 
 
-def test_interpreter_refuses_bad_shapes_and_modes() -> None:
+def test_interpreter_refuses_bad_shapes_and_modes(make_tiny_payload: Callable[..., Any]) -> None:
     rng = np.random.default_rng(7)
-    payload = tiny_payload(rng)
+    payload = make_tiny_payload(rng)
     with pytest.raises(ConfigError):
         int8.Int8Interpreter(payload, rounding="bankers")
     with pytest.raises(ConfigError):

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import struct
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +19,6 @@ import pytest
 from pluto.runtime import mcu
 from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ConfigError, ModelArtifactError
-from tests.runtime.test_int8 import tiny_payload
 
 
 def _same(a: pf.Payload, b: pf.Payload) -> None:
@@ -29,8 +30,8 @@ def _same(a: pf.Payload, b: pf.Payload) -> None:
             np.testing.assert_array_equal(value, getattr(y, key), err_msg=f"{x.name}.{key}")
 
 
-def test_encode_decode_round_trip_and_layout() -> None:
-    payload = tiny_payload(np.random.default_rng(0))
+def test_encode_decode_round_trip_and_layout(make_tiny_payload: Callable[..., Any]) -> None:
+    payload = make_tiny_payload(np.random.default_rng(0))
     blob = pf.encode_payload(payload)
     assert blob[:4] == pf.MAGIC and len(blob) % 4 == 0
     _same(pf.decode_payload(blob), payload)
@@ -49,22 +50,23 @@ def test_encode_decode_round_trip_and_layout() -> None:
     (lambda b: b[:4] + struct.pack("<H", pf.FORMAT_VERSION + 1) + b[6:], "version"),
     (lambda b: b[:20], "truncated"),
 ])
-def test_decode_refuses_damaged_blobs(mutate, message) -> None:  # type: ignore[no-untyped-def]
-    blob = pf.encode_payload(tiny_payload(np.random.default_rng(1)))
+def test_decode_refuses_damaged_blobs(mutate, message,  # type: ignore[no-untyped-def]
+                                      make_tiny_payload: Callable[..., Any]) -> None:
+    blob = pf.encode_payload(make_tiny_payload(np.random.default_rng(1)))
     with pytest.raises(ModelArtifactError, match=message):
         pf.decode_payload(mutate(blob), "x.bin")
 
 
-def test_long_names_are_refused() -> None:
-    payload = tiny_payload(np.random.default_rng(2))
+def test_long_names_are_refused(make_tiny_payload: Callable[..., Any]) -> None:
+    payload = make_tiny_payload(np.random.default_rng(2))
     bad = pf.Payload((pf.TensorInfo("t" * pf.NAME_BYTES, (16, 3), 0.05, 2),
                       *payload.tensors[1:]), payload.layers, 0, 5)
     with pytest.raises(ModelArtifactError, match="name"):
         pf.encode_payload(bad)
 
 
-def _bundle(folder: Path) -> Path:
-    payload = tiny_payload(np.random.default_rng(3))
+def _bundle(folder: Path, make_tiny_payload: Callable[..., Any]) -> Path:
+    payload = make_tiny_payload(np.random.default_rng(3))
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "net.bin").write_bytes(pf.encode_payload(payload))
     (folder / "net.h").write_text("/* header */\n")
@@ -80,9 +82,10 @@ def _bundle(folder: Path) -> Path:
     return folder
 
 
-def test_load_bundle_verifies_and_loads(tmp_path: Path) -> None:
-    bundle = pf.load_bundle(_bundle(tmp_path))
-    _same(bundle.payload, tiny_payload(np.random.default_rng(3)))
+def test_load_bundle_verifies_and_loads(tmp_path: Path,
+                                        make_tiny_payload: Callable[..., Any]) -> None:
+    bundle = pf.load_bundle(_bundle(tmp_path, make_tiny_payload))
+    _same(bundle.payload, make_tiny_payload(np.random.default_rng(3)))
     assert bundle.path("c_header") == tmp_path / "net.h"
     assert pf.load_bundle(tmp_path / pf.MANIFEST).manifest["format"] == pf.MANIFEST_FORMAT
 
@@ -94,31 +97,32 @@ def _edit_manifest(folder: Path, **changes: object) -> None:
     path.write_text(json.dumps(manifest))
 
 
-def test_load_bundle_refuses_what_differs(tmp_path: Path) -> None:
-    folder = _bundle(tmp_path / "a")  # another format version
+def test_load_bundle_refuses_what_differs(tmp_path: Path,
+                                          make_tiny_payload: Callable[..., Any]) -> None:
+    folder = _bundle(tmp_path / "a", make_tiny_payload)  # another format version
     _edit_manifest(folder, format="pluto-int8-payload/2")
     with pytest.raises(ModelArtifactError, match="format 'pluto-int8-payload/2'"):
         pf.load_bundle(folder)
 
-    folder = _bundle(tmp_path / "b")  # same size, one byte changed → SHA-256
+    folder = _bundle(tmp_path / "b", make_tiny_payload)  # same size, one byte changed → SHA-256
     blob = bytearray((folder / "net.bin").read_bytes())
     blob[-1] ^= 1
     (folder / "net.bin").write_bytes(bytes(blob))
     with pytest.raises(ModelArtifactError, match="SHA-256"):
         pf.load_bundle(folder)
 
-    folder = _bundle(tmp_path / "c")  # truncated
+    folder = _bundle(tmp_path / "c", make_tiny_payload)  # truncated
     data = (folder / "net.bin").read_bytes()
     (folder / "net.bin").write_bytes(data[:-10])
     with pytest.raises(ModelArtifactError, match="truncated"):
         pf.load_bundle(folder)
 
-    folder = _bundle(tmp_path / "d")  # a listed artefact is missing
+    folder = _bundle(tmp_path / "d", make_tiny_payload)  # a listed artefact is missing
     (folder / "net.h").unlink()
     with pytest.raises(ModelArtifactError, match="missing"):
         pf.load_bundle(folder)
 
-    folder = _bundle(tmp_path / "e")  # manifest and payload disagree
+    folder = _bundle(tmp_path / "e", make_tiny_payload)  # manifest and payload disagree
     _edit_manifest(folder, input={"quantization": {"scale": 0.5, "zero_point": 0}})
     with pytest.raises(ModelArtifactError, match="input quantisation"):
         pf.load_bundle(folder)
