@@ -35,6 +35,12 @@ def shared_data(name: str) -> Path:
 
 
 @pytest.fixture(scope="session")
+def require_shared() -> Callable[[str], Path]:
+    """:func:`shared_data`, for tests of the rule itself."""
+    return shared_data
+
+
+@pytest.fixture(scope="session")
 def classyglass_dir() -> Path:
     """The real ClassyGlass head-IMU recordings (skip, or fail under CI, if missing)."""
     return shared_data("classyglass_head_imu")
