@@ -19,7 +19,7 @@ from pluto.export.int8_calibration import calibration_reader
 from pluto.export.payload import REQUANT_EXACT_BITS, build_payload
 from pluto.export.quantize import quantize_int8
 from pluto.export.quantize_settings import QuantizeSettings
-from pluto.export.report import compare_with_ort, ort_logits, parity
+from pluto.export.verification import compare_with_ort, ort_logits, parity
 from pluto.runtime.errors import ConfigError
 from pluto.runtime.int8 import Int8Interpreter
 
