@@ -13,7 +13,6 @@ place.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -21,12 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pluto.evaluation import detectors, figures, metrics, navigation, paper
-from pluto.evaluation.artifacts import Artifacts, find_artifacts
+from pluto.evaluation.artifacts import Artifacts, find_artifacts, read_json_object
 from pluto.evaluation.device_path import DevicePath, device_path
 from pluto.evaluation.report import Check, DetectorResult, Results, write
 from pluto.recordings import atomic, dataset
 from pluto.runtime import timebase
-from pluto.runtime.errors import ConfigError, PlutoError
+from pluto.runtime.errors import ConfigError, PlutoError, RecordingFormatError
 
 DEVICE_HZ = timebase.DEVICE_HZ
 EVAL_STRIDE_S = 0.01
@@ -36,8 +35,8 @@ def data_source(root: Path) -> str:
     """A line saying which data this is (synthetic sets carry ``synth.json``)."""
     meta = Path(root) / "synth.json"
     if meta.is_file():
-        m = json.loads(meta.read_text())
-        s = m.get("settings", {})
+        m = read_json_object(meta, RecordingFormatError)
+        s = m["settings"] if isinstance(m.get("settings"), dict) else {}
         return (
             f"synthetic (pluto data synth: generator v{m.get('generator_version')}, "
             f"{s.get('subjects')} subjects, {s.get('minutes')} min, seed {s.get('seed')})"

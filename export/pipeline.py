@@ -78,8 +78,11 @@ def export_run(
     overwrite: bool = False,
     progress: bool = True,
 ) -> ExportSummary:
-    """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written."""
-    from pluto.export import device_c, onnx_export, runs
+    """Export ``run_dir`` into ``out_dir``; see the module docstring for what is written.
+
+    Raises :class:`PlutoError` (one line) if the ``train`` extra is not installed.
+    """
+    from pluto.export import device_c, onnx_export, require_train_extra, runs
     from pluto.export.cost_model import model_report, write_report
     from pluto.export.payload import build_payload, write_bundle
     from pluto.export.quantize import BASELINE_KINDS, quantize_baseline_int8, quantize_int8
@@ -88,6 +91,7 @@ def export_run(
     from pluto.runtime.int8 import input_range, saturation_report
     from pluto.runtime.ticks import window_ends
 
+    require_train_extra("pluto export")
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     config = runs.load_config(run_dir)
     data = Path(data_root or config["data_root"])
