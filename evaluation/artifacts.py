@@ -29,6 +29,18 @@ class Artifacts:
 LISTINGS = ("manifest.json", "onnx_fp32.json", "int8_parity.json")
 
 
+def read_json_object(path: Path, error: type[PlutoError] = ModelArtifactError) -> dict[str, Any]:
+    """``path`` read as a JSON object; ``error`` (one line naming the file) if it is not one."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: not readable JSON ({exc}); expected the file as "
+                    "pluto wrote it") from None
+    if not isinstance(data, dict):
+        raise error(f"{path}: JSON {type(data).__name__}; expected an object")
+    return data
+
+
 def _listed_digests(folder: Path) -> dict[str, tuple[str, Path]]:
     """``file name -> (sha256, listing)`` of every ``{"file", "sha256"}`` entry in the
     JSON listings ``pluto export`` writes into ``folder``."""
@@ -92,6 +104,6 @@ def find_artifacts(root: Path | None) -> Artifacts:
     manifests = [
         m
         for m in sorted(root.rglob("manifest.json"))
-        if "payload" in json.loads(m.read_text()).get("artifacts", {})
+        if isinstance(a := read_json_object(m).get("artifacts"), dict) and "payload" in a
     ]
     return Artifacts(found, steps[0] if steps else None, manifests[0].parent if manifests else None)

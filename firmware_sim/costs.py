@@ -37,8 +37,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 from pluto.firmware_sim.profiles import SimProfile
+from pluto.runtime import mcu
 from pluto.runtime import payload_format as pf
-from pluto.runtime.errors import ModelArtifactError
 
 REQUANT_MAC_EQUIV = 6  # = export/report.py: per conv/dense output
 ADD_MAC_EQUIV = 8  # per residual-add element
@@ -48,8 +48,8 @@ LAYER_OVERHEAD_CYCLES = 200  # per layer
 CALL_OVERHEAD_CYCLES = 12  # per filter component: call, return, pointer set-up (estimate)
 IMU_ISR_BODY_CYCLES = 60  # estimate: read the DMA'd sample, timestamp, push into the ring
 RX_ISR_BODY_CYCLES = 40  # estimate: copy a velocity frame and its arrival time
-MEASURED_CYCLES_FILE = "device_c_cycles.json"
-MEASURED_CYCLES_FORMAT = "pluto-device-c-cycles/1"
+MEASURED_CYCLES_FILE = mcu.MEASURED_CYCLES_FILE
+MEASURED_CYCLES_FORMAT = mcu.MEASURED_CYCLES_FORMAT
 
 
 class Ops(NamedTuple):
@@ -190,29 +190,22 @@ def measured_detector_cycles(folder: Path, profile: SimProfile,
                              payload_sha256: str | None = None) -> int | None:
     """Cycles per inference for ``profile.core`` from ``device_c_cycles.json``, if usable,
     with the profile's wait-state factor applied unless the file says it was measured
-    with wait states (``wait_states`` > 0).
+    with wait states (``wait_states`` > 0). Read with :func:`pluto.runtime.mcu.
+    load_measured_cycles`.
 
     None when the file is absent, has no entry for the core, or was measured on
     another payload; :class:`ModelArtifactError` when it exists but is malformed.
     """
-    path = Path(folder) / MEASURED_CYCLES_FILE
+    path = Path(folder) / mcu.MEASURED_CYCLES_FILE
     if not path.is_file():
         return None
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ModelArtifactError(f"{path}: not readable JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("format") != MEASURED_CYCLES_FORMAT:
-        raise ModelArtifactError(f"{path}: format is not {MEASURED_CYCLES_FORMAT!r}")
+    by_core = mcu.load_measured_cycles(path)
+    data = json.loads(path.read_text(encoding="utf-8"))
     if payload_sha256 is not None and data.get("payload_sha256") not in (None, payload_sha256):
         return None
-    entry = (data.get("cores") or {}).get(profile.core)
-    cycles = entry.get("cycles_per_inference") if isinstance(entry, dict) else None
+    cycles = by_core.get(profile.core)
     if cycles is None:
         return None
-    if not isinstance(cycles, int) or cycles <= 0:
-        raise ModelArtifactError(f"{path}: cores.{profile.core}.cycles_per_inference="
-                                 f"{cycles!r}; expected an int > 0")
     return cycles if data.get("wait_states") else _scaled(profile, cycles)
 
 

@@ -176,6 +176,9 @@ def _builtin(base: mcu.McuProfile, extra: dict[str, tuple[Any, str]]) -> SimProf
     values = {k: v for k, (v, _) in {**_CORTEX_M, **extra}.items()}
     sources.update({k: s for k, (_, s) in {**_CORTEX_M, **extra}.items()})
     assert values["isr_entry_cycles"] + values["isr_exit_cycles"] == base.isr_overhead_cycles
+    if base.core:
+        values["core"] = base.core
+        sources["core"] = f"runtime/mcu.py {base.name}"
     return SimProfile(name=base.name, clock_hz=base.clock_hz,
                       cycles_per_int8_mac=base.cycles_per_int8_mac,
                       cycles_per_float_op=base.cycles_per_float_op,

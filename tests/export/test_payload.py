@@ -1,4 +1,4 @@
-"""The MCU payload bundle (``pluto.export.payload``) and the model report (``pluto.export.report``).
+"""The MCU payload bundle (``export.payload``) and the model report (``export.cost_model``).
 
 References: the runtime's own loader (the bundle must load back, and refuse
 any file that differs from its manifest), gcc (the C header must compile and
@@ -10,22 +10,26 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
+from pluto.export.cost_model import layer_costs, memory_plan, model_report, report_markdown
 from pluto.export.payload import c_header, write_bundle
-from pluto.export.report import layer_costs, memory_plan, model_report, report_markdown
 from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ModelArtifactError
 from pluto.runtime.int8 import Int8Interpreter
 from pluto.runtime.mcu import PROFILES
-from tests.export.test_quantize import Tiny, make_tiny
+
+if TYPE_CHECKING:  # the fixture's type; the fixture itself is in conftest.py
+    from tests.export.conftest import Tiny
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
+def tiny(tmp_path_factory: pytest.TempPathFactory, make_tiny: Callable[..., Tiny]) -> Tiny:
     return make_tiny(tmp_path_factory.mktemp("tiny_payload"), seed=1)
 
 
@@ -144,7 +148,7 @@ def test_skip_tensor_stays_alive_across_its_block(tiny: Tiny) -> None:
         assert skip[0] + skip[1] <= other[0] or other[0] + other[1] <= skip[0]
 
 
-def test_default_tcn_fits_the_mcu_budget(tmp_path: Path) -> None:
+def test_default_tcn_fits_the_mcu_budget(tmp_path: Path, make_tiny: Callable[..., Tiny]) -> None:
     from pluto.export.models import DEFAULT_TCN
 
     big = make_tiny(tmp_path, channels=DEFAULT_TCN.channels, window=100,

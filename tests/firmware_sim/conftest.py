@@ -11,7 +11,7 @@ import pytest
 
 from pluto.firmware_sim import inputs
 from pluto.runtime import payload_format as pf
-from tests.runtime.test_int8 import tiny_payload
+from tests.runtime.conftest import tiny_payload
 
 
 @pytest.fixture(scope="session")

@@ -74,8 +74,8 @@ def test_filter_costs_follow_the_work_and_the_profile() -> None:
 
 
 def test_detector_terms_equal_the_export_report(tmp_path: Path) -> None:
-    from pluto.export.report import cycle_estimate
-    from tests.runtime.test_int8 import tiny_payload
+    from pluto.export.cost_model import cycle_estimate
+    from tests.runtime.conftest import tiny_payload
 
     payload = tiny_payload(np.random.default_rng(0))
     for name, p in profiles.PROFILES.items():
@@ -83,12 +83,13 @@ def test_detector_terms_equal_the_export_report(tmp_path: Path) -> None:
         theirs = cycle_estimate(payload, mcu.PROFILES[name])
         assert ours == {k: theirs[k] for k in ours}
         assert sum(ours.values()) == theirs["total"] - theirs["context_switch"]
-    p = profiles.get("cortex-m7-480")  # no wait states in the comparison above? m7 has some
-    assert costs.detector_cycles(p, payload)[0] >= sum(costs.detector_parts(payload, p).values())
+    p = profiles.get("cortex-m7-480")  # the job's cycles add the profile's wait states
+    assert costs.detector_cycles(p, payload)[0] == int(np.ceil(
+        sum(costs.detector_parts(payload, p).values()) * p.wait_state_factor))
 
 
 def test_measured_detector_cycles_are_preferred(tmp_path: Path) -> None:
-    from tests.runtime.test_int8 import tiny_payload
+    from tests.runtime.conftest import tiny_payload
 
     payload = tiny_payload(np.random.default_rng(0))
     p = profiles.DEFAULT_PROFILE
