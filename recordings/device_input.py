@@ -40,9 +40,10 @@ def _check_increasing(t_us: np.ndarray, where: str) -> None:
 def imu_samples(raw: RawSubject, start: int = 0, stop: int | None = None) -> list[ImuSample]:
     """The interrupt samples ``[start, stop)`` of ``raw`` (module docstring).
 
-    ``seq`` counts nominal sample periods from the first sample, so a dropped
-    sample leaves a gap. Raises :class:`RecordingFormatError` for timestamps that
-    do not increase or a missing temperature stream.
+    ``seq`` counts nominal sample periods between neighbouring samples (at least
+    one), so a dropped sample leaves a gap and jitter never repeats a number.
+    Raises :class:`RecordingFormatError` for timestamps that do not increase or a
+    missing temperature stream.
     """
     acc = raw.accel_m_s2
     t_s = acc.t_s
@@ -66,7 +67,10 @@ def imu_samples(raw: RawSubject, start: int = 0, stop: int | None = None) -> lis
             if i < len(t_s):
                 mag_at[i] = (m[0], m[1], m[2])
     period_us = 1e6 / rate_hz(t_s, f"{raw.name}/accelerometer.csv")
-    seq = np.rint((t_us - t_us[0]) / period_us).astype(np.int64)
+    # whole periods between neighbours, at least one: a gap of k periods is k - 1 dropped
+    # samples, and jitter never gives two samples one number
+    steps = np.maximum(1, np.rint(np.diff(t_us) / period_us)).astype(np.int64)
+    seq = np.concatenate([[0], np.cumsum(steps)])
     stop = len(t_s) if stop is None else min(stop, len(t_s))
     out = []
     a_l, g_l, t_l = acc.values.tolist(), g.tolist(), temperature.tolist()

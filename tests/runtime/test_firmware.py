@@ -150,3 +150,20 @@ def test_bad_input_is_refused(test_raw) -> None:  # type: ignore[no-untyped-def]
                               test_raw.mag_ut, test_raw.temperature_c, None)
     with pytest.raises(RecordingFormatError, match="optitrack"):
         tracker_velocities(no_mocap)
+
+
+def test_sequence_numbers_never_repeat_on_jitter(test_raw) -> None:  # type: ignore[no-untyped-def]
+    """A short cut whose median rate is off by a fraction of a per cent (3 s: 500.3 Hz) must
+    still number every sample once; counting from the start time would collide."""
+    from dataclasses import replace
+
+    n = 1500
+    cut = replace(test_raw, accel_m_s2=replace(test_raw.accel_m_s2,
+                                               t_s=test_raw.accel_m_s2.t_s[:n],
+                                               values=test_raw.accel_m_s2.values[:n]),
+                  gyro_rad_s=replace(test_raw.gyro_rad_s, t_s=test_raw.gyro_rad_s.t_s[:n],
+                                     values=test_raw.gyro_rad_s.values[:n]))
+    seq = np.array([s.seq for s in imu_samples(cut)])
+    assert np.all(np.diff(seq) >= 1)
+    dt = np.diff(cut.accel_m_s2.t_s)
+    assert int((np.diff(seq) > 1).sum()) == int((dt > 1.5 * np.median(dt)).sum())
