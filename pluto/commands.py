@@ -105,6 +105,8 @@ def add_all(sub: Any) -> None:
     p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
     p.set_defaults(func=cmd_demo)
 
+    from pluto import cmd_hil; cmd_hil.add(sub)  # noqa: E702, I001
+
 
 def _progress() -> bool:
     return sys.stderr.isatty()

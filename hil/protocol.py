@@ -1,0 +1,242 @@
+"""The HIL wire protocol: ``pluto.dbc`` loaded with cantools, clipping counted.
+
+One IMU sample travels as up to four classic-CAN frames, in this order:
+``IMU_ACCEL``, ``IMU_GYRO``, ``IMU_MAG`` (only when the sample has a field
+reading), ``IMU_TIME`` (last: timestamp, temperature, flags; it completes the
+sample). A ``TRACKER_VEL`` frame carries the IMU sequence number of the sample
+it applies before. The headset answers with ``DEV_STATE``, ``DEV_POS`` and
+``DEV_VEL`` (one output sequence number ``OutSeq`` shared by the three).
+``HIL_END``/``DEV_END`` close a replay. Resolution and range of every signal
+are in the DBC comments; :func:`signal_table` lists them.
+
+Values are converted to raw integers here (round to nearest, then clip to the
+signal's DBC range), so a round trip is within half an LSB and every clipped
+value is counted in :attr:`Protocol.clipped`, never raised. Counters on the
+wire are narrower than the host's: :class:`Unwrapper` restores them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pluto.runtime.errors import ConfigError
+
+DBC_PATH = Path(__file__).with_name("pluto.dbc")
+
+# message name -> the signals the toolchain relies on
+REQUIRED: dict[str, tuple[str, ...]] = {
+    "HIL_END": ("LastImuSeq", "LastMagSeq", "LastTrackSeq", "SamplesSent"),
+    "IMU_ACCEL": ("ImuSeq", "AccelX", "AccelY", "AccelZ"),
+    "IMU_GYRO": ("ImuSeq", "GyroX", "GyroY", "GyroZ"),
+    "IMU_MAG": ("MagSeq", "ImuSeq", "MagX", "MagY", "MagZ"),
+    "IMU_TIME": ("ImuSeq", "TimeUs", "Temperature", "HasMag", "HasTemp"),
+    "TRACKER_VEL": ("TrackSeq", "ImuSeq", "VelX", "VelY", "VelZ", "Valid"),
+    "DEV_STATE": ("OutSeq", "AnswerSeq", "DetectorState", "Health", "Confidence",
+                  "TableWrites", "InputLost"),
+    "DEV_POS": ("OutSeq", "PosX", "PosY", "PosZ"),
+    "DEV_VEL": ("OutSeq", "VelX", "VelY", "VelZ"),
+    "DEV_END": ("LastOutSeq", "OutputsSent"),
+}
+# the sequence counter each message is accounted by
+SEQ_SIGNAL: dict[str, str] = {
+    "IMU_ACCEL": "ImuSeq", "IMU_GYRO": "ImuSeq", "IMU_TIME": "ImuSeq", "IMU_MAG": "MagSeq",
+    "TRACKER_VEL": "TrackSeq", "DEV_STATE": "OutSeq", "DEV_POS": "OutSeq", "DEV_VEL": "OutSeq",
+}
+CONTROL = ("HIL_END", "DEV_END")
+HEALTH_CALIBRATION_PENDING = 1
+HEALTH_TRACKING_VALID = 2
+HEALTH_INCOMPLETE_SAMPLE = 4
+HEALTH_LINK_ERRORS = 8
+CONFIDENCE_NOT_REPORTED = 255  # raw value
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One frame as the links carry it; ``timestamp_s`` is the receiver's clock."""
+
+    arbitration_id: int
+    data: bytes
+    is_extended_id: bool = False
+    timestamp_s: float = 0.0
+
+
+class DecodeError(Exception):
+    """A frame that does not decode: ``kind`` is ``"unknown_id"`` or ``"dlc"``."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass(frozen=True, slots=True)
+class SignalSpec:
+    """Raw conversion of one signal: value = raw × scale + offset, raw in [lo, hi]."""
+
+    name: str
+    scale: float
+    offset: float
+    raw_lo: int
+    raw_hi: int
+    unit: str
+
+    def to_raw(self, value: float) -> tuple[int, bool]:
+        """Nearest raw integer and whether it had to be clipped (NaN → 0, clipped)."""
+        if not math.isfinite(value):
+            return (self.raw_hi if value > 0 else self.raw_lo) if math.isinf(value) else 0, True
+        scaled = (value - self.offset) / self.scale
+        if not math.isfinite(scaled) or abs(scaled) > 2.0**62:
+            return (self.raw_hi if scaled > 0 else self.raw_lo), True
+        raw = round(scaled)
+        if raw < self.raw_lo:
+            return self.raw_lo, True
+        if raw > self.raw_hi:
+            return self.raw_hi, True
+        return int(raw), False
+
+    def to_value(self, raw: int) -> float:
+        return raw * self.scale + self.offset
+
+
+def _specs(message: Any, path: Path) -> dict[str, SignalSpec]:
+    out: dict[str, SignalSpec] = {}
+    for sig in message.signals:
+        bits_lo = -(1 << (sig.length - 1)) if sig.is_signed else 0
+        bits_hi = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
+        scale, offset = float(sig.scale), float(sig.offset)
+        lo = bits_lo if sig.minimum is None else math.ceil((sig.minimum - offset) / scale - 1e-9)
+        hi = bits_hi if sig.maximum is None else math.floor((sig.maximum - offset) / scale + 1e-9)
+        if lo < bits_lo or hi > bits_hi or lo > hi:
+            raise ConfigError(
+                f"{path}: signal {message.name}.{sig.name} range [{sig.minimum}, {sig.maximum}] "
+                f"does not fit its {sig.length} {'signed' if sig.is_signed else 'unsigned'} bits "
+                f"at scale {scale:g} (raw [{bits_lo}, {bits_hi}])"
+            )
+        out[sig.name] = SignalSpec(sig.name, scale, offset, lo, hi, sig.unit or "")
+    return out
+
+
+class Protocol:
+    """The loaded DBC: encode (with explicit, counted clipping) and decode frames.
+
+    Raises :class:`ConfigError` when the DBC does not parse, lacks a message or
+    signal of :data:`REQUIRED`, or has a signal range its bits cannot hold.
+    """
+
+    def __init__(self, path: Path = DBC_PATH) -> None:
+        import cantools
+
+        path = Path(path)
+        try:
+            self.db = cantools.database.load_file(str(path), strict=True)
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: DBC file not found") from None
+        except Exception as exc:  # cantools raises many parser error types
+            raise ConfigError(f"{path}: not a valid DBC file ({exc})") from None
+        self.path = path
+        self.messages: dict[str, Any] = {}
+        self.specs: dict[str, dict[str, SignalSpec]] = {}
+        self.ids: dict[str, int] = {}
+        self._by_id: dict[int, str] = {}
+        for name, signals in REQUIRED.items():
+            try:
+                msg = self.db.get_message_by_name(name)
+            except KeyError:
+                raise ConfigError(f"{path}: message {name} missing") from None
+            specs = _specs(msg, path)
+            for s in signals:
+                if s not in specs:
+                    raise ConfigError(f"{path}: signal {name}.{s} missing")
+            if msg.is_extended_frame:
+                raise ConfigError(f"{path}: message {name} must use an 11-bit ID")
+            self.messages[name] = msg
+            self.specs[name] = specs
+            self.ids[name] = int(msg.frame_id)
+            self._by_id[int(msg.frame_id)] = name
+        self.clipped: Counter[str] = Counter()
+
+    def encode(self, name: str, values: dict[str, float]) -> Frame:
+        """Frame of message ``name``; every value is rounded and clipped (counted)."""
+        specs = self.specs[name]
+        raw: dict[str, int] = {}
+        for sig, spec in specs.items():
+            r, clipped = spec.to_raw(float(values.get(sig, 0.0)))
+            if clipped:
+                self.clipped[f"{name}.{sig}"] += 1
+            raw[sig] = r
+        data = self.messages[name].encode(raw, scaling=False, strict=False)
+        return Frame(self.ids[name], bytes(data))
+
+    def encode_raw(self, name: str, raw: dict[str, int]) -> Frame:
+        """Frame from raw integers (counters: taken modulo their width)."""
+        specs = self.specs[name]
+        vals = {s: int(raw.get(s, 0)) % (spec.raw_hi + 1) if spec.raw_lo == 0
+                else int(raw.get(s, 0)) for s, spec in specs.items()}
+        return Frame(self.ids[name], bytes(self.messages[name].encode(vals, scaling=False)))
+
+    def name_of(self, frame: Frame) -> str:
+        """Message name; raises :class:`DecodeError` for an unknown ID or a wrong DLC."""
+        name = self._by_id.get(frame.arbitration_id)
+        if name is None or frame.is_extended_id:
+            raise DecodeError("unknown_id", f"unknown frame ID 0x{frame.arbitration_id:X}")
+        if len(frame.data) != self.messages[name].length:
+            raise DecodeError(
+                "dlc", f"{name}: DLC {len(frame.data)}, expected {self.messages[name].length}"
+            )
+        return name
+
+    def decode_raw(self, frame: Frame) -> tuple[str, dict[str, int]]:
+        """(name, raw integers); raises :class:`DecodeError`."""
+        name = self.name_of(frame)
+        raw = self.messages[name].decode(frame.data, decode_choices=False, scaling=False)
+        return name, {k: int(v) for k, v in raw.items()}
+
+    def decode(self, frame: Frame) -> tuple[str, dict[str, float]]:
+        """(name, physical values); raises :class:`DecodeError`."""
+        name, raw = self.decode_raw(frame)
+        specs = self.specs[name]
+        return name, {k: specs[k].to_value(v) for k, v in raw.items()}
+
+    def quantise(self, name: str, sig: str, value: float) -> float:
+        """What ``value`` becomes after a trip over the wire (clipped, not counted)."""
+        spec = self.specs[name][sig]
+        return spec.to_value(spec.to_raw(value)[0])
+
+
+def signal_table(protocol: Protocol) -> list[dict[str, Any]]:
+    """One row per signal: message, ID, name, resolution, range and unit."""
+    rows = []
+    for name, specs in protocol.specs.items():
+        for sig, spec in specs.items():
+            rows.append({
+                "message": name, "id": protocol.ids[name], "signal": sig,
+                "resolution": spec.scale, "min": spec.to_value(spec.raw_lo),
+                "max": spec.to_value(spec.raw_hi), "unit": spec.unit,
+            })
+    return rows
+
+
+class Unwrapper:
+    """Restores a counter of ``bits`` width to the host's integers, nearest to the last."""
+
+    def __init__(self, bits: int) -> None:
+        self.modulus = 1 << bits
+        self.last: int | None = None
+
+    def __call__(self, wire: int) -> int:
+        if self.last is None:
+            self.last = wire
+            return wire
+        half = self.modulus // 2
+        delta = (wire - self.last) % self.modulus
+        if delta >= half:
+            delta -= self.modulus
+        value = self.last + delta
+        self.last = max(self.last, value)
+        return value
+
+    def reset(self) -> None:
+        self.last = None
