@@ -29,7 +29,7 @@ DBC_PATH = Path(__file__).with_name("pluto.dbc")
 
 # message name -> the signals the toolchain relies on
 REQUIRED: dict[str, tuple[str, ...]] = {
-    "HIL_END": ("LastImuSeq", "LastMagSeq", "LastTrackSeq", "SamplesSent"),
+    "HIL_END": ("SamplesSent", "MagFrames", "TrackFrames"),
     "IMU_ACCEL": ("ImuSeq", "AccelX", "AccelY", "AccelZ"),
     "IMU_GYRO": ("ImuSeq", "GyroX", "GyroY", "GyroZ"),
     "IMU_MAG": ("MagSeq", "ImuSeq", "MagX", "MagY", "MagZ"),
@@ -39,7 +39,7 @@ REQUIRED: dict[str, tuple[str, ...]] = {
                   "TableWrites", "InputLost"),
     "DEV_POS": ("OutSeq", "PosX", "PosY", "PosZ"),
     "DEV_VEL": ("OutSeq", "VelX", "VelY", "VelZ"),
-    "DEV_END": ("LastOutSeq", "OutputsSent"),
+    "DEV_END": ("OutputsSent",),
 }
 # the sequence counter each message is accounted by
 SEQ_SIGNAL: dict[str, str] = {

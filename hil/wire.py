@@ -63,12 +63,6 @@ def encode_velocity(p: Protocol, track_seq: int, imu_seq: int, v: Vec3 | None) -
     return _patch(f, bytes([track_seq % 256, imu_seq & 0xFF, (imu_seq >> 8) & 0xFF]))
 
 
-def end_frame(p: Protocol, last_seq: int, mag_frames: int, track_frames: int,
-              samples: int) -> Frame:
-    return p.encode_raw("HIL_END", {"LastImuSeq": last_seq, "LastMagSeq": mag_frames - 1,
-                                    "LastTrackSeq": track_frames - 1, "SamplesSent": samples})
-
-
 @dataclass
 class Schedule:
     """Frames in send order with their send time (µs from the first sample)."""
@@ -80,6 +74,12 @@ class Schedule:
     mag_frames: int
     track_frames: int
     recording_gaps: int       # samples missing in the recording itself
+
+
+def end_frame(p: Protocol, sched: Schedule) -> Frame:
+    """``HIL_END`` for a schedule: how many frames of each stream were sent."""
+    return p.encode_raw("HIL_END", {"SamplesSent": sched.samples, "MagFrames": sched.mag_frames,
+                                    "TrackFrames": sched.track_frames})
 
 
 def schedule(p: Protocol, stream: Stream) -> Schedule:
@@ -182,6 +182,22 @@ class Assembler:
                          bool(raw["HasMag"]), bool(raw["HasTemp"]))
         self._release()
         return self.pop()
+
+    def flush(self) -> list[ImuSample]:
+        """End of stream: every complete pending sample, in order; the rest given up."""
+        out = list(self._ready)
+        self._ready.clear()
+        for seq in sorted(self._parts):
+            part = self._parts.pop(seq)
+            if self._complete(part):
+                assert part.time is not None and part.accel and part.gyro
+                t_us, temp, _, has_temp = part.time
+                out.append(ImuSample(seq, t_us, temp if has_temp else math.nan, part.gyro,
+                                     part.accel, part.mag))
+            else:
+                self.incomplete += 1
+            self._done = seq
+        return out
 
     def pop(self) -> ImuSample | None:
         return self._ready.pop(0) if self._ready else None

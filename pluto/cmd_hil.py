@@ -37,6 +37,43 @@ def add(sub: Any) -> None:
     p.add_argument("--max-load", type=float, default=0.7, help="refuse above this fraction")
     p.set_defaults(func=cmd_busload)
 
+    p = hs.add_parser("replay", help="stream a recording or bus log at its own timing")
+    p.add_argument("recording", type=Path,
+                   help="raw subject folder / dataset root, or a bus log (.asc, .blf, ...)")
+    _link_args(p)
+    p.add_argument("--speed", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    p.add_argument("--loop", action="store_true", help="replay again and again until Ctrl-C")
+    p.add_argument("--max-load", type=float, default=0.7, help="refuse above this bus load")
+    p.add_argument("--late-us", type=int, default=1000, help="a frame later than this is late")
+    p.add_argument("--drain", type=float, default=2.0,
+                   help="seconds to wait for the device's answers after the last frame")
+    p.add_argument("--json", type=Path, default=None, help="write the accounting here")
+    p.set_defaults(func=cmd_replay)
+
+    p = hs.add_parser("device", help="emulate the headset: firmware on the frames received")
+    _link_args(p)
+    p.add_argument("--artifacts", type=Path, default=None, help="folder written by pluto export")
+    p.add_argument("--detector", default=None, help="detector name (default: the firmware's)")
+    p.add_argument("--replays", type=int, default=0, help="stop after this many (0: never)")
+    p.add_argument("--output-every", type=int, default=0,
+                   help="send outputs every N samples (0: at each detector release)")
+    p.add_argument("--json", type=Path, default=None, help="write the accounting here")
+    p.set_defaults(func=cmd_device)
+
+    p = hs.add_parser("record", help="log the bus to an ASC or BLF file")
+    _link_args(p)
+    p.add_argument("--out", type=Path, required=True, help="FILE.asc or FILE.blf")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: Ctrl-C)")
+    p.add_argument("--until-end", action="store_true", help="stop at the device's end frame")
+    p.set_defaults(func=cmd_record)
+
+    p = hs.add_parser("fake-adapter", help="software SLCAN adapter (or null modem) on ptys")
+    p.add_argument("--ports", type=int, default=2, help="adapters on the emulated bus")
+    p.add_argument("--null-modem", action="store_true",
+                   help="two ptys wired together, for --interface uart")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: Ctrl-C)")
+    p.set_defaults(func=cmd_fake_adapter)
+
 
 def cmd_busload(args: argparse.Namespace) -> int:
     from pluto.hil import busload
@@ -50,5 +87,49 @@ def cmd_busload(args: argparse.Namespace) -> int:
     return 0
 
 
-def _err(text: str) -> None:
-    print(text, file=sys.stderr)
+def _settings(args: argparse.Namespace) -> Any:
+    from pluto.hil.link import LinkSettings
+
+    return LinkSettings(args.interface, args.channel, args.bitrate, args.baudrate)
+
+
+def _protocol(args: argparse.Namespace) -> Any:
+    from pluto.hil.protocol import DBC_PATH, Protocol
+
+    return Protocol(args.dbc or DBC_PATH)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    link = _settings(args)
+    report = session.run_replay(
+        args.recording, link, _protocol(args), speed=args.speed, loop=args.loop,
+        max_load=args.max_load, late_us=args.late_us, drain_s=args.drain,
+        json_path=args.json, out=print, progress=sys.stderr.isatty())
+    return 0 if report.ok else 1
+
+
+def cmd_device(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    ok = session.run_device(
+        _settings(args), _protocol(args), artifacts=args.artifacts, detector=args.detector,
+        replays=args.replays or None, output_every=args.output_every, json_path=args.json,
+        out=print)
+    return 0 if ok else 1
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    rep = session.run_record(_settings(args), _protocol(args), args.out,
+                             duration_s=args.duration, until_end=args.until_end, out=print)
+    return 1 if rep.disconnect else 0
+
+
+def cmd_fake_adapter(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    session.run_fake_adapter(args.ports, args.null_modem, args.duration, out=print)
+    return 0

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from pluto.hil.fake_adapter import FakeSlcanAdapter, NullModem
+from pluto.hil.link import LinkSettings
 from pluto.hil.protocol import Protocol
 from pluto.hil.samples import Stream, load_stream
 
@@ -32,3 +37,19 @@ def cut(stream: Stream, n: int) -> Stream:
     end = samples[-1].t_us
     return Stream(stream.name, samples, [v for v in stream.velocities if v[0] <= end],
                   stream.rate_hz)
+
+
+@contextlib.contextmanager
+def link_pair(kind: str, name: str = "hil") -> Iterator[tuple[LinkSettings, LinkSettings, Any]]:
+    """Host and device link settings of one kind: ``virtual``, ``slcan`` (two ports of a
+    fake SLCAN adapter on ptys) or ``uart`` (a null-modem pty pair). Yields the
+    relay too (None for virtual) so a test can pull the plug."""
+    if kind == "virtual":
+        yield LinkSettings("virtual", name), LinkSettings("virtual", name), None
+        return
+    relay: Any = FakeSlcanAdapter(2) if kind == "slcan" else NullModem()
+    iface = "slcan" if kind == "slcan" else "uart"
+    try:
+        yield LinkSettings(iface, relay.paths[0]), LinkSettings(iface, relay.paths[1]), relay
+    finally:
+        relay.close()

@@ -1,0 +1,226 @@
+"""The headset emulator: IMU and tracker frames in, the firmware composition, outputs out.
+
+Each complete sample is processed exactly as ``pluto.runtime.firmware.run_offline``
+orders it: due tracker velocities (``push_velocity`` with the sample's own
+time as arrival), ``filter_step``, ``detector_step`` when a window is released,
+``calibration_step`` when pending. At every detector release (or every
+``output_every`` samples) the device sends ``DEV_STATE`` (carrying the
+sequence number of the sample it answers), ``DEV_POS`` and ``DEV_VEL``.
+``HIL_END`` closes a replay: the device answers ``DEV_END``, finishes its
+accounting and (for the next replay) resets. The per-sample trace is kept for
+comparison with the offline run.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from pluto.hil import protocol as proto
+from pluto.hil.accounting import DUPLICATE, Accounting
+from pluto.hil.link import Link
+from pluto.hil.protocol import SEQ_SIGNAL, DecodeError, Frame, Unwrapper
+from pluto.hil.samples import ImuSample, Vec3
+from pluto.hil.wire import Assembler
+from pluto.runtime.errors import LinkError
+
+
+class FirmwareLike(Protocol):
+    """The part of ``pluto.runtime.firmware.Firmware`` the device drives."""
+
+    detector_state: int
+    position_world_m: tuple[float, float, float]
+    velocity_world_m_s: tuple[float, float, float]
+
+    def filter_step(self, s: Any) -> bool: ...
+    def detector_step(self) -> int: ...
+    @property
+    def calibration_pending(self) -> bool: ...
+    def calibration_step(self) -> bytes | None: ...
+    def push_velocity(self, arrival_us: int, velocity_world_m_s: Vec3 | None) -> None: ...
+    def reset(self) -> None: ...
+
+
+@dataclass
+class Trace:
+    """What the device computed, one row per processed sample."""
+
+    seq: list[int] = field(default_factory=list)
+    t_us: list[int] = field(default_factory=list)
+    detector_state: list[int] = field(default_factory=list)
+    position_world_m: list[Vec3] = field(default_factory=list)
+    velocity_world_m_s: list[Vec3] = field(default_factory=list)
+    table_writes: list[tuple[int, bytes]] = field(default_factory=list)
+
+
+class Device:
+    """Runs ``firmware`` on the samples arriving over ``link``."""
+
+    def __init__(self, link: Link, p: proto.Protocol, firmware: FirmwareLike,
+                 output_every: int = 0, to_sample: Callable[[ImuSample], Any] | None = None,
+                 on_report: Callable[[Accounting], None] | None = None) -> None:
+        self.link, self.p, self.fw = link, p, firmware
+        self.output_every = output_every
+        self.to_sample = to_sample or (lambda s: s)
+        self.on_report = on_report
+        self.reports: list[Accounting] = []
+        self.last_trace = Trace()
+        self._seen_errors: Counter[str] = Counter()
+        self._seen_corrupt: Counter[str] = Counter()
+        self._new_replay()
+
+    def _new_replay(self) -> None:
+        self.acc = Accounting("device")
+        self.asm = Assembler(self.p)
+        self.trace = Trace()
+        self._unwrap = {n: Unwrapper(self.p.messages[n].get_signal_by_name(s).length)
+                        for n, s in SEQ_SIGNAL.items() if not n.startswith("DEV_")}
+        self.out_seq = 0
+        self.tracking = False
+        self._last_seq = -1
+        self._processed = 0
+
+    def run(self, *, replays: int | None = 1, idle_timeout_s: float | None = None,
+            should_stop: Callable[[], bool] = lambda: False) -> list[Accounting]:
+        """Serve until ``replays`` replays have ended (None: forever), the link is idle
+        for ``idle_timeout_s`` after traffic, or ``should_stop()``. A lost link ends the
+        run with the accounting so far (``disconnect`` set). Returns one report per replay."""
+        idle = 0.0
+        while not should_stop():
+            try:
+                f = self.link.recv(0.05)
+            except LinkError as exc:
+                self.acc.disconnect = str(exc)
+                self.finish()
+                break
+            if f is None:
+                idle += 0.05
+                if idle_timeout_s is not None and self.acc.received and idle >= idle_timeout_s:
+                    self.finish()
+                    break
+                continue
+            idle = 0.0
+            if self.on_frame(f) and replays is not None and len(self.reports) >= replays:
+                break
+        return self.reports
+
+    def on_frame(self, f: Frame) -> bool:
+        """Handle one frame; True when it ended a replay."""
+        try:
+            name, raw = self.p.decode_raw(f)
+        except DecodeError as exc:
+            self.acc.corrupted[exc.kind] += 1
+            return False
+        if name == "HIL_END":
+            self._end(raw)
+            return True
+        if name not in self._unwrap:
+            return False  # the device's own kind of traffic, from another node
+        seq = self._unwrap[name](raw[SEQ_SIGNAL[name]])
+        if self.acc.stream(name).feed(seq) == DUPLICATE:
+            return False
+        s = self.asm.push(name, raw)
+        while s is not None:
+            self._process(s)
+            s = self.asm.pop()
+        return False
+
+    def _process(self, s: ImuSample) -> None:
+        fw = self.fw
+        for vseq, v in self.asm.velocities_due(s.seq):
+            if vseq < s.seq:
+                self.acc.late += 1   # arrived after the sample it was meant for
+            fw.push_velocity(s.t_us, v)
+            self.tracking = v is not None
+        released = fw.filter_step(self.to_sample(s))
+        if released:
+            fw.detector_step()
+        if fw.calibration_pending:
+            table = fw.calibration_step()
+            if table is not None:
+                self.trace.table_writes.append((s.seq, table))
+        t = self.trace
+        t.seq.append(s.seq)
+        t.t_us.append(s.t_us)
+        t.detector_state.append(int(fw.detector_state))
+        t.position_world_m.append(tuple(fw.position_world_m))  # type: ignore[arg-type]
+        t.velocity_world_m_s.append(tuple(fw.velocity_world_m_s))  # type: ignore[arg-type]
+        self._processed += 1
+        if (released if self.output_every <= 0 else self._processed % self.output_every == 0):
+            self._send_outputs(s.seq)
+
+    def _health(self) -> int:
+        h = 0
+        if self.fw.calibration_pending:
+            h |= proto.HEALTH_CALIBRATION_PENDING
+        if self.tracking:
+            h |= proto.HEALTH_TRACKING_VALID
+        if self.asm.incomplete:
+            h |= proto.HEALTH_INCOMPLETE_SAMPLE
+        if sum(self.link.errors.values()) or self.acc.corrupted_total:
+            h |= proto.HEALTH_LINK_ERRORS
+        return h
+
+    def _send_outputs(self, seq: int) -> None:
+        fw, p, k = self.fw, self.p, self.out_seq
+        conf = getattr(fw, "detector_confidence", None)
+        state = fw.detector_state if fw.detector_state in (0, 1) else 3
+        frames = [
+            p.encode("DEV_STATE", {
+                "AnswerSeq": seq % 65536, "DetectorState": state, "Health": self._health(),
+                "Confidence": proto.CONFIDENCE_NOT_REPORTED * 0.004 if conf is None else conf,
+                "TableWrites": len(self.trace.table_writes) % 256,
+                "InputLost": min(self.acc.lost, 65535)}),
+            p.encode("DEV_POS", dict(zip(("PosX", "PosY", "PosZ"), fw.position_world_m,
+                                         strict=True))),
+            p.encode("DEV_VEL", dict(zip(("VelX", "VelY", "VelZ"), fw.velocity_world_m_s,
+                                         strict=True))),
+        ]
+        for f in frames:
+            self.link.send(Frame(f.arbitration_id, bytes([k % 256]) + f.data[1:]))
+        self.out_seq += 1
+
+    def _end(self, raw: dict[str, int]) -> None:
+        sent = raw["SamplesSent"]
+        for n in ("IMU_ACCEL", "IMU_GYRO", "IMU_TIME"):
+            self.acc.stream(n).expected = sent
+        for n, key in (("IMU_MAG", "MagFrames"), ("TRACKER_VEL", "TrackFrames")):
+            c = self.acc.stream(n)
+            c.expected = _nearest(raw[key], 1 << 16, c.distinct)
+        self.acc.ended = True
+        self.link.send(self.p.encode_raw("DEV_END", {"OutputsSent": self.out_seq}))
+        self.finish()
+
+    def finish(self) -> None:
+        """Close the current replay's accounting (also after a cut link or Ctrl-C)."""
+        for s in self.asm.flush():
+            self._process(s)
+        self.acc.incomplete_samples = self.asm.incomplete
+        self.acc.late += self.asm.late
+        errors, corrupt = Counter(self.link.errors), Counter(self._link_corrupted())
+        self.acc.link_errors.update(errors - self._seen_errors)
+        self.acc.corrupted.update({f"link_{k}": v for k, v in (corrupt - self._seen_corrupt
+                                                                ).items()})
+        self._seen_errors, self._seen_corrupt = errors, corrupt
+        self.acc.extra.update(samples_processed=self._processed, outputs_sent=self.out_seq,
+                              clipped=dict(self.p.clipped))
+        self.reports.append(self.acc)
+        if self.on_report is not None:
+            self.on_report(self.acc)
+        done_trace = self.trace
+        self.fw.reset()
+        self._new_replay()
+        self.last_trace = done_trace
+
+    def _link_corrupted(self) -> dict[str, int]:
+        dec = getattr(self.link, "decoder", None) or getattr(
+            getattr(self.link, "inner", None), "decoder", None)
+        return dict(dec.errors) if dec is not None else {}
+
+
+def _nearest(wire: int, modulus: int, near: int) -> int:
+    """The integer ≡ ``wire`` (mod ``modulus``) nearest to ``near``."""
+    base = near - near % modulus + wire
+    return min((base - modulus, base, base + modulus), key=lambda v: abs(v - near))

@@ -1,0 +1,109 @@
+"""Closed loop: a recording replayed into the device emulator, and its offline reference.
+
+:func:`closed_loop` opens the device's link and the host's, runs the device in
+a thread and the replay in the caller's, and returns both ends' accounting and
+the device's per-sample trace. :func:`offline_trace` runs the same firmware
+offline (``run_offline``) on the wire-quantised samples: the acceptance check
+is that the two traces are equal.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pluto.hil.accounting import Accounting
+from pluto.hil.clock import Clock
+from pluto.hil.device import Device, FirmwareLike, Trace
+from pluto.hil.fault import FaultLink, FaultRates
+from pluto.hil.link import Link, LinkSettings, open_link
+from pluto.hil.protocol import Protocol
+from pluto.hil.replay import (
+    DEFAULT_REPLAY_SETTINGS,
+    Progress,
+    ReplayReport,
+    ReplaySettings,
+    replay,
+)
+from pluto.hil.samples import Stream
+from pluto.hil.wire import quantised, schedule
+from pluto.runtime.errors import LinkError
+
+
+def load_firmware(artifacts: Path | None = None, detector: str | None = None) -> FirmwareLike:
+    """The firmware composition of ``pluto.runtime.firmware`` with its default settings
+    (``detector`` overrides the detector name; ``artifacts`` is an export folder)."""
+    import dataclasses
+
+    from pluto.runtime import firmware
+
+    settings = firmware.DEFAULT_FIRMWARE_SETTINGS
+    if detector is not None:
+        settings = dataclasses.replace(settings, detector=detector)
+    return firmware.Firmware(settings, artifacts=artifacts)  # type: ignore[no-any-return]
+
+
+def offline_trace(fw: FirmwareLike, p: Protocol, stream: Stream) -> Any:
+    """``run_offline`` on the samples and velocities exactly as the device receives them."""
+    from pluto.runtime import firmware
+
+    samples, velocities = quantised(p, stream)
+    fw.reset()
+    return firmware.run_offline(fw, samples, velocities)
+
+
+@dataclass
+class LoopResult:
+    replay: ReplayReport
+    device: Accounting
+    trace: Trace
+    injected: dict[str, int]
+
+
+def closed_loop(stream: Stream, host: LinkSettings, device: LinkSettings,
+                fw: FirmwareLike, clock: Clock, settings: ReplaySettings = DEFAULT_REPLAY_SETTINGS,
+                *, p: Protocol | None = None, faults: FaultRates | None = None, seed: int = 0,
+                wait_ready: Callable[[], object] | None = None,
+                progress: Progress | None = None) -> LoopResult:
+    """Replay ``stream`` from ``host`` into a device emulator on ``device``."""
+    p = p or Protocol()
+    sched = schedule(p, stream)
+    dev_link = open_link(device)
+    try:
+        host_link: Link = open_link(host)
+    except BaseException:
+        dev_link.close()
+        raise
+    if faults is not None:
+        host_link = FaultLink(host_link, faults, seed, frozenset({p.ids["HIL_END"]}))
+    emulator = Device(dev_link, p, fw)
+    errors: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            emulator.run(replays=1, idle_timeout_s=10.0)
+        except BaseException as exc:  # surfaced in the caller's thread below
+            errors.append(exc)
+
+    thread = threading.Thread(target=serve, name="hil-device", daemon=True)
+    thread.start()
+    try:
+        if wait_ready is not None:
+            wait_ready()
+        time.sleep(0.05)  # let the device's receive loop start
+        report = replay(host_link, p, sched, clock, settings,
+                        sample_seqs=[s.seq for s in stream.samples], progress=progress)
+        thread.join(15.0)
+    finally:
+        host_link.close()
+        dev_link.close()
+    if errors:
+        raise errors[0]
+    if not emulator.reports:
+        raise LinkError(f"device on {device.interface} {device.channel} did not finish")
+    injected = dict(host_link.injected) if isinstance(host_link, FaultLink) else {}
+    return LoopResult(report, emulator.reports[0], emulator.last_trace, injected)

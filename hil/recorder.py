@@ -1,0 +1,146 @@
+"""Bus logs: record a link to ASC/BLF (python-can's writers), and replay from such logs.
+
+:func:`record` writes every frame it receives, atomically (a temporary sibling
+renamed on success, kept as what was captured when the link is lost).
+:func:`log_schedule` reads any log python-can's ``LogReader`` knows (``.asc``,
+``.blf``, ``.csv``, ``.log``, ``.trc``, ``.mf4``) into a replay
+:class:`~pluto.hil.wire.Schedule`: only host → headset messages, at the log's
+own timing (device outputs and old end frames in the log are skipped). Any
+other file is refused with :class:`RecordingFormatError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import struct
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from pluto.hil.link import Link
+from pluto.hil.protocol import DecodeError, Protocol, Unwrapper
+from pluto.hil.wire import Schedule
+from pluto.runtime.errors import ConfigError, LinkError, RecordingFormatError
+
+WRITE_SUFFIXES = (".asc", ".blf")
+READ_SUFFIXES = (".asc", ".blf", ".csv", ".log", ".trc", ".mf4")
+
+
+@dataclass
+class RecordReport:
+    path: Path
+    frames: int
+    duration_s: float
+    disconnect: str | None = None
+
+    def summary(self) -> str:
+        text = f"recorded {self.frames} frames in {self.duration_s:.2f} s to {self.path}"
+        return text + (f"\n  DISCONNECTED: {self.disconnect}" if self.disconnect else "")
+
+
+def _writer(path: Path) -> object:
+    import can
+
+    if path.suffix.lower() == ".asc":
+        return can.ASCWriter(str(path))
+    return can.BLFWriter(str(path))
+
+
+def record(link: Link, out: Path, p: Protocol, *, duration_s: float | None = None,
+           until_end: bool = False, should_stop: Callable[[], bool] = lambda: False
+           ) -> RecordReport:
+    """Log ``link`` to ``out`` until ``duration_s``, the device's ``DEV_END``
+    (``until_end``) or ``should_stop()``. A lost link ends the log and is reported."""
+    import can
+
+    out = Path(out)
+    if out.suffix.lower() not in WRITE_SUFFIXES:
+        raise ConfigError(f"--out {out}: unknown log format {out.suffix!r}; expected "
+                          + " or ".join(WRITE_SUFFIXES))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    writer = _writer(tmp)
+    frames, disconnect = 0, None
+    t0 = time.monotonic()
+    end_id = p.ids["DEV_END"]
+    try:
+        while not should_stop():
+            if duration_s is not None and time.monotonic() - t0 >= duration_s:
+                break
+            try:
+                f = link.recv(0.05)
+            except LinkError as exc:
+                disconnect = str(exc)
+                break
+            except KeyboardInterrupt:
+                break  # keep what was captured
+            if f is None:
+                continue
+            writer.on_message_received(can.Message(  # type: ignore[attr-defined]
+                timestamp=f.timestamp_s or time.time(), arbitration_id=f.arbitration_id,
+                data=f.data, is_extended_id=f.is_extended_id, is_rx=True))
+            frames += 1
+            if until_end and f.arbitration_id == end_id:
+                break
+        writer.stop()  # type: ignore[attr-defined]
+        os.replace(tmp, out)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            writer.stop()  # type: ignore[attr-defined]
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return RecordReport(out, frames, time.monotonic() - t0, disconnect)
+
+
+def log_schedule(path: Path, p: Protocol) -> tuple[Schedule, list[int]]:
+    """The host → headset frames of a bus log as a schedule, and the sample sequence
+    numbers (for latency); raises :class:`RecordingFormatError`."""
+    import can
+
+    from pluto.hil.protocol import Frame
+
+    path = Path(path)
+    if path.suffix.lower() not in READ_SUFFIXES:
+        raise RecordingFormatError(
+            f"{path}: unknown log format {path.suffix!r}; expected a Pluto recording folder "
+            f"or a bus log ({', '.join(READ_SUFFIXES)})")
+    if not path.is_file():
+        raise RecordingFormatError(f"{path}: no such log file")
+    skip = {p.ids[n] for n in p.ids if n.startswith("DEV_") or n == "HIL_END"}
+    sched = Schedule([], [], [], 0, 0, 0, 0)
+    seqs: list[int] = []
+    unwrap = Unwrapper(16)
+    t0: float | None = None
+    try:
+        for msg in can.LogReader(str(path)):
+            if msg.is_error_frame or msg.is_remote_frame or msg.arbitration_id in skip:
+                continue
+            f = Frame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id)
+            t0 = msg.timestamp if t0 is None else t0
+            k = -1
+            try:
+                name, raw = p.decode_raw(f)
+            except DecodeError:
+                name, raw = "", {}
+            if name == "IMU_TIME":
+                seqs.append(unwrap(raw["ImuSeq"]))
+                k = sched.samples
+                sched.samples += 1
+            sched.mag_frames += name == "IMU_MAG"
+            sched.track_frames += name == "TRACKER_VEL"
+            sched.t_us.append(round((msg.timestamp - t0) * 1e6))
+            sched.frames.append(f)
+            sched.sample_of.append(k)
+    except (ValueError, OSError, struct.error) as exc:
+        raise RecordingFormatError(f"{path}: not a readable {path.suffix} log ({exc})") from None
+    if not sched.frames:
+        raise RecordingFormatError(f"{path}: no host → headset frames in the log")
+    if any(b < a for a, b in zip(sched.t_us, sched.t_us[1:], strict=False)):
+        raise RecordingFormatError(f"{path}: timestamps go backwards")
+    return sched, seqs

@@ -1,0 +1,212 @@
+"""Paced replay: send a schedule of frames at its own timing, and account the answers.
+
+Frame ``i`` is due at ``start + t_us[i] / speed`` — an absolute schedule, so a
+slow send delays only the frames behind it until the schedule is caught up;
+error never accumulates. The clock is injected (:mod:`pluto.hil.clock`).
+Every frame's send-time error is kept (preallocated array) for percentiles;
+frames later than ``late_us`` are counted. A receiver thread accounts the
+device's answers (:class:`~pluto.hil.accounting.Accounting`, by ``OutSeq``)
+and the end-to-end latency from the ``IMU_TIME`` frame of a sample to the
+``DEV_STATE`` that answers it. After the last frame ``HIL_END`` is sent and
+the device's ``DEV_END`` awaited for ``drain_timeout_s``: a device that never
+answers is reported (:attr:`ReplayReport.answered`), not waited for.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pluto.hil.accounting import Accounting
+from pluto.hil.clock import Clock
+from pluto.hil.link import Link
+from pluto.hil.protocol import SEQ_SIGNAL, DecodeError, Frame, Protocol, Unwrapper
+from pluto.hil.wire import Schedule, end_frame
+from pluto.runtime.errors import ConfigError, LinkError
+
+# while sending, other threads of this process hand the GIL back after this long
+# (Python's default 5 ms would delay a due frame by up to 5 ms)
+GIL_SWITCH_S = 0.0001
+
+Progress = Callable[[int, int, int, int], None]   # sent, total, late, answers
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    speed: float = 1.0
+    late_us: int = 1000
+    drain_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not self.speed > 0:
+            raise ConfigError(f"--speed {self.speed}: expected a positive factor")
+
+
+DEFAULT_REPLAY_SETTINGS = ReplaySettings()
+
+
+@dataclass
+class ReplayReport:
+    """One pass: what was sent, how late, and what came back."""
+
+    frames: int
+    sent: int
+    failed: int
+    late: int
+    error_us: np.ndarray[Any, np.dtype[np.float64]]
+    duration_s: float
+    rx: Accounting
+    answered: bool
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def error_percentiles(self) -> dict[str, float]:
+        e = self.error_us[: self.sent + self.failed]
+        if not len(e):
+            return {}
+        return {f"p{q}": float(np.percentile(e, q)) for q in (50, 90, 99, 99.9)} | {
+            "max": float(e.max())}
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"frames": self.frames, "sent": self.sent, "failed": self.failed,
+                "late": self.late, "send_error_us": self.error_percentiles(),
+                "duration_s": self.duration_s, "answered": self.answered,
+                "device_outputs": self.rx.as_dict(), **self.extra}
+
+    def summary(self) -> str:
+        p = self.error_percentiles()
+        lines = [f"replay: sent {self.sent} of {self.frames} frames in {self.duration_s:.2f} s, "
+                 f"failed {self.failed}, late {self.late}"
+                 + (f"; send-time error µs p50 {p['p50']:.0f}, p90 {p['p90']:.0f}, "
+                    f"p99 {p['p99']:.0f}, p99.9 {p['p99.9']:.0f}, max {p['max']:.0f}" if p else "")]
+        lines.append(self.rx.summary())
+        if not self.answered:
+            lines.append("  NO ANSWER: the device sent no end frame within the drain time "
+                         f"({self.rx.received} output frames seen); is `pluto hil device` "
+                         "running on the same bus?")
+        return "\n".join(lines)
+
+
+class _Receiver(threading.Thread):
+    def __init__(self, link: Link, protocol: Protocol, clock: Clock,
+                 sent_ns: np.ndarray[Any, np.dtype[np.int64]]) -> None:
+        super().__init__(name="hil-replay-rx", daemon=True)
+        self.link, self.p, self.clock, self.sent_ns = link, protocol, clock, sent_ns
+        self.acc = Accounting("host")
+        self.stop = threading.Event()
+        self.ended = threading.Event()
+        self.error: LinkError | None = None
+        self._unwrap = {n: Unwrapper(protocol.messages[n].get_signal_by_name(s).length)
+                        for n, s in SEQ_SIGNAL.items() if n.startswith("DEV_")}
+        self._answer = Unwrapper(16)
+
+    def run(self) -> None:
+        try:
+            while not self.stop.is_set():
+                f = self.link.recv(0.02)
+                if f is not None:
+                    self._on_frame(f)
+        except LinkError as exc:
+            self.error = exc
+            self.acc.disconnect = str(exc)
+
+    def _on_frame(self, f: Frame) -> None:
+        now = self.clock.now_ns()
+        try:
+            name, raw = self.p.decode_raw(f)
+        except DecodeError as exc:
+            self.acc.corrupted[exc.kind] += 1
+            return
+        if name == "DEV_END":
+            self.acc.extra["device_outputs_sent"] = raw["OutputsSent"]
+            for n in ("DEV_STATE", "DEV_POS", "DEV_VEL"):
+                self.acc.stream(n).expected = raw["OutputsSent"]
+            self.acc.ended = True
+            self.ended.set()
+            return
+        if name not in self._unwrap:
+            return  # host traffic seen on a shared bus
+        seq = self._unwrap[name](raw["OutSeq"])
+        if self.acc.stream(name).feed(seq) == "new" and name == "DEV_STATE":
+            answer = self._answer(raw["AnswerSeq"])
+            if 0 <= answer < len(self.sent_ns) and self.sent_ns[answer] > 0:
+                self.acc.latency_us.append((now - int(self.sent_ns[answer])) / 1e3)
+
+
+def _drain(rx: _Receiver, timeout_s: float) -> None:
+    """Wait for the device's end frame while its answers keep coming; give up after
+    ``timeout_s`` without a new answer."""
+    seen = -1
+    while not rx.ended.is_set() and rx.error is None:
+        if rx.acc.received == seen:
+            return
+        seen = rx.acc.received
+        rx.ended.wait(timeout_s)
+
+
+def replay(link: Link, protocol: Protocol, sched: Schedule, clock: Clock,
+           settings: ReplaySettings = DEFAULT_REPLAY_SETTINGS, *,
+           sample_seqs: list[int] | None = None,
+           progress: Progress | None = None) -> ReplayReport:
+    """Send ``sched`` once over ``link``; returns the report. Raises :class:`LinkError`
+    when the link is lost (the message says what was sent and received)."""
+    n = len(sched.frames)
+    due_ns = (np.asarray(sched.t_us, dtype=np.int64) * 1000 / settings.speed).astype(np.int64)
+    error_us = np.zeros(n)
+    seqs = sample_seqs if sample_seqs is not None else list(range(sched.samples))
+    sent_ns = np.zeros(max(seqs, default=-1) + 1, dtype=np.int64)
+    time_id = protocol.ids["IMU_TIME"]
+    rx = _Receiver(link, protocol, clock, sent_ns)
+    rx.start()
+    sent = failed = late = 0
+    late_ns = settings.late_us * 1000
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(GIL_SWITCH_S)
+    start = clock.now_ns() + 2_000_000  # 2 ms to settle before the first frame
+    try:
+        for i in range(n):
+            target = start + int(due_ns[i])
+            clock.sleep_until_ns(target)
+            now = clock.now_ns()
+            if rx.error is not None:
+                raise rx.error
+            f = sched.frames[i]
+            ok = link.send(f)
+            err = now - target
+            error_us[i] = err / 1e3
+            if err > late_ns:
+                late += 1
+            if ok:
+                sent += 1
+                k = sched.sample_of[i]
+                if f.arbitration_id == time_id and k >= 0:
+                    sent_ns[seqs[k]] = now
+            else:
+                failed += 1
+            if progress is not None and not i & 255:
+                progress(i, n, late, rx.acc.received)
+        flush = getattr(link, "flush", None)
+        if flush is not None:
+            flush()
+        link.send(end_frame(protocol, sched))
+        duration = (clock.now_ns() - start) / 1e9
+        _drain(rx, settings.drain_timeout_s)
+    except LinkError as exc:
+        rx.stop.set()
+        rx.join(1.0)
+        raise LinkError(f"{exc} — replay stopped after {sent} of {n} frames; device answers "
+                        f"received {rx.acc.received}") from None
+    finally:
+        sys.setswitchinterval(switch)
+        rx.stop.set()
+        rx.join(1.0)
+    if rx.error is not None and not rx.acc.ended:
+        raise LinkError(f"{rx.error} — after all {sent} frames were sent; device answers "
+                        f"received {rx.acc.received}")
+    rx.acc.link_errors.update(link.errors)
+    return ReplayReport(n, sent, failed, late, error_us, duration, rx.acc, rx.acc.ended,
+                        {"recording_gaps": sched.recording_gaps, "speed": settings.speed})

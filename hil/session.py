@@ -1,0 +1,193 @@
+"""The ``pluto hil`` commands as library calls: open, run, print, write JSON.
+
+Each function takes already-parsed settings and an ``out`` print function, so
+the command layer stays a parser (STYLE rule 8). Bad input raises
+:class:`PlutoError` subclasses (exit 2); a lost link is reported with the
+accounting so far and then raised as :class:`LinkError`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pluto.hil import busload, framing
+from pluto.hil.accounting import Accounting, write_json
+from pluto.hil.clock import MonotonicClock
+from pluto.hil.link import UART, LinkSettings, describe, open_link
+from pluto.hil.protocol import Protocol
+from pluto.hil.recorder import READ_SUFFIXES, RecordReport, log_schedule, record
+from pluto.hil.replay import ReplayReport, ReplaySettings, replay
+from pluto.hil.samples import load_stream
+from pluto.hil.wire import Schedule, schedule
+from pluto.runtime.errors import ConfigError, LinkError, RecordingFormatError
+
+Out = Callable[[str], None]
+OUTPUT_HZ = 10.0  # device outputs assumed for the bus-load estimate (one per detector window)
+
+
+def source_schedule(path: Path, p: Protocol) -> tuple[Schedule, list[int], str]:
+    """A recording folder or a bus log as a schedule, its sample numbers and a description."""
+    path = Path(path)
+    if path.is_dir():
+        stream = load_stream(path)
+        return (schedule(p, stream), [s.seq for s in stream.samples],
+                f"{stream.name}: {len(stream.samples)} samples at {stream.rate_hz:.1f} Hz, "
+                f"{len(stream.velocities)} tracker updates")
+    if path.suffix.lower() in READ_SUFFIXES or path.is_file():
+        sched, seqs = log_schedule(path, p)
+        return sched, seqs, f"{path.name}: {len(sched.frames)} frames from a bus log"
+    raise RecordingFormatError(f"{path}: no such recording folder or bus log")
+
+
+def link_load(sched: Schedule, p: Protocol, link: LinkSettings, speed: float) -> busload.BusLoad:
+    """Worst-case load of ``sched`` (plus device outputs at :data:`OUTPUT_HZ`) on ``link``:
+    CAN bits at the bitrate, or UART bits (10 per byte) at the baud rate."""
+    duration_s = max(sched.t_us[-1], 1) / 1e6 if sched.t_us else 1e-6
+    names = {v: k for k, v in p.ids.items()}
+    out_frames = int(OUTPUT_HZ * duration_s)
+    frames = [(names.get(f.arbitration_id, "?"), f.arbitration_id, len(f.data))
+              for f in sched.frames]
+    frames += [(n, p.ids[n], 8) for n in ("DEV_STATE", "DEV_POS", "DEV_VEL")
+               for _ in range(out_frames)]
+    if link.interface != UART:
+        return busload.stream_load(frames, duration_s, link.bitrate, speed)
+    baud = link.baudrate or 1_000_000
+    rows = busload.stream_load(frames, duration_s, baud, speed).rows
+    encoded = len(framing.encode(sched.frames[0])) if sched.frames else 18
+    return busload.BusLoad(baud, tuple(
+        busload.LoadRow(r.name, r.arbitration_id, r.rate_hz, 10 * encoded,
+                        r.rate_hz * 10 * encoded / baud) for r in rows))
+
+
+@dataclass
+class ReplayOutcome:
+    reports: list[ReplayReport]
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.reports) and all(
+            r.answered and r.failed == 0 and r.rx.lost == 0 and r.rx.corrupted_total == 0
+            for r in self.reports)
+
+
+def _progress_printer() -> Callable[[int, int, int, int], None]:
+    last = [0.0]
+
+    def show(i: int, n: int, late: int, answers: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.5:
+            last[0] = now
+            print(f"\r  sent {i}/{n} frames ({i / max(n, 1):.0%}), late {late}, "
+                  f"answers {answers}   ", end="", file=sys.stderr, flush=True)
+    return show
+
+
+def run_replay(recording: Path, link: LinkSettings, p: Protocol, *, speed: float = 1.0,
+               loop: bool = False, max_load: float = busload.DEFAULT_LIMIT, late_us: int = 1000,
+               drain_s: float = 2.0, json_path: Path | None = None, out: Out = print,
+               progress: bool = False) -> ReplayOutcome:
+    """``pluto hil replay``: load check, paced replay (again and again with ``loop``)."""
+    settings = ReplaySettings(speed, late_us, drain_s)
+    sched, seqs, what = source_schedule(recording, p)
+    load = link_load(sched, p, link, speed)
+    out(f"{what}; replay at {speed:g}× over {describe(link)}")
+    out(load.format())
+    load.check(max_load)
+    outcome = ReplayOutcome([])
+    with open_link(link) as lnk:
+        try:
+            while True:
+                rep = replay(lnk, p, sched, MonotonicClock(), settings, sample_seqs=seqs,
+                             progress=_progress_printer() if progress else None)
+                if progress:
+                    print(file=sys.stderr)
+                outcome.reports.append(rep)
+                out(f"pass {len(outcome.reports)}: " + rep.summary())
+                if not loop:
+                    break
+        except KeyboardInterrupt:
+            out(f"interrupted after {len(outcome.reports)} complete passes")
+        finally:
+            if json_path is not None:
+                write_json(json_path, {"replays": [r.as_dict() for r in outcome.reports],
+                                       "clipped": dict(p.clipped), "bus_load": load.total})
+    if p.clipped:
+        out("clipped before encoding: " + ", ".join(f"{k} {v}" for k, v in p.clipped.items()))
+    return outcome
+
+
+def run_device(link: LinkSettings, p: Protocol, *, artifacts: Path | None = None,
+               detector: str | None = None, replays: int | None = None, output_every: int = 0,
+               json_path: Path | None = None, out: Out = print) -> bool:
+    """``pluto hil device``: serve replays until ``replays`` ended or Ctrl-C. True when
+    every replay arrived whole."""
+    from pluto.hil.device import Device
+    from pluto.hil.loop import load_firmware
+
+    try:
+        fw = load_firmware(artifacts, detector)
+    except ImportError as exc:
+        raise ConfigError(f"the firmware composition is not available ({exc})") from None
+    reports: list[Accounting] = []
+
+    def done(acc: Accounting) -> None:
+        reports.append(acc)
+        out(f"replay {len(reports)}: " + acc.summary())
+        if json_path is not None:
+            write_json(json_path, {"replays": [r.as_dict() for r in reports]})
+
+    with open_link(link) as lnk:
+        dev = Device(lnk, p, fw, output_every=output_every, on_report=done)
+        out(f"device emulator on {describe(link)}; waiting for frames (Ctrl-C to stop)")
+        try:
+            dev.run(replays=replays)
+        except KeyboardInterrupt:
+            if dev.acc.received:
+                dev.finish()
+    if reports and reports[-1].disconnect:
+        raise LinkError(reports[-1].disconnect)
+    return all(r.ended and r.lost == 0 and r.corrupted_total == 0 for r in reports)
+
+
+def run_record(link: LinkSettings, p: Protocol, path: Path, *, duration_s: float | None,
+               until_end: bool, out: Out = print) -> RecordReport:
+    """``pluto hil record``: log the bus until the duration, the end frame or Ctrl-C."""
+    from pluto.hil.recorder import WRITE_SUFFIXES
+
+    if Path(path).suffix.lower() not in WRITE_SUFFIXES:
+        raise ConfigError(f"--out {path}: unknown log format {Path(path).suffix!r}; expected "
+                          + " or ".join(WRITE_SUFFIXES))
+    with open_link(link) as lnk:
+        out(f"recording {describe(link)} to {path} (Ctrl-C to stop)")
+        rep = record(lnk, path, p, duration_s=duration_s, until_end=until_end)
+    out(rep.summary())
+    return rep
+
+
+def run_fake_adapter(ports: int, null_modem: bool, duration_s: float | None,
+                     out: Out = print) -> dict[str, Any]:
+    """``pluto hil fake-adapter``: serve ptys until ``duration_s`` or Ctrl-C."""
+    from pluto.hil.fake_adapter import FakeSlcanAdapter, NullModem
+
+    if ports < 1:
+        raise ConfigError(f"--ports {ports}: expected at least 1")
+    relay = NullModem() if null_modem else FakeSlcanAdapter(ports)
+    iface = UART if null_modem else "slcan"
+    with relay:
+        out(("null modem" if null_modem else f"SLCAN adapter, {ports} ports on one bus") + ":")
+        for path in relay.paths:
+            out(f"  {path}    (--interface {iface} --channel {path})")
+        t0 = time.monotonic()
+        try:
+            while duration_s is None or time.monotonic() - t0 < duration_s:
+                time.sleep(0.1)
+        except KeyboardInterrupt:
+            pass
+        stats = dict(relay.stats)
+    out("relayed: " + (", ".join(f"{k} {v}" for k, v in sorted(stats.items())) or "nothing"))
+    return stats
