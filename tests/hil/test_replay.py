@@ -1,0 +1,92 @@
+"""Paced replay: an absolute schedule (no drift after a stall), the speed factor, any
+sample rate, and a bus with nobody listening reported quickly."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pluto.hil import wire
+from pluto.hil.clock import ManualClock, MonotonicClock
+from pluto.hil.link import Link, LinkSettings, open_link
+from pluto.hil.protocol import Frame, Protocol
+from pluto.hil.replay import ReplaySettings, replay
+from pluto.hil.samples import ImuSample, Stream
+
+from .conftest import cut
+
+
+class ClockedLink(Link):
+    """Records when each frame is sent; a send costs ``cost_ns``, frame ``stall_at`` more."""
+
+    def __init__(self, clock: ManualClock, cost_ns: int, stall_at: int = -1,
+                 stall_ns: int = 0) -> None:
+        super().__init__()
+        self.clock, self.cost_ns, self.stall_at, self.stall_ns = clock, cost_ns, stall_at, stall_ns
+        self.times: list[int] = []
+
+    def send(self, frame: Frame) -> bool:
+        self.times.append(self.clock.now_ns())
+        self.clock.advance(self.cost_ns + (self.stall_ns if len(self.times) == self.stall_at
+                                           else 0))
+        return True
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        time.sleep(min(timeout_s, 0.005))
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def _run(stream: Stream, p: Protocol, speed: float, cost_ns: int, stall_at: int = -1,
+         stall_ns: int = 0) -> tuple[wire.Schedule, np.ndarray, ClockedLink]:
+    clock = ManualClock(10**9)
+    link = ClockedLink(clock, cost_ns, stall_at, stall_ns)
+    sched = wire.schedule(p, stream)
+    rep = replay(link, p, sched, clock, ReplaySettings(speed=speed, drain_timeout_s=0.01))
+    assert rep.sent == len(sched.frames) and not rep.answered
+    start = link.times[0] - sched.t_us[0] * 1000 / speed
+    due = start + np.asarray(sched.t_us) * 1000 / speed
+    return sched, np.asarray(link.times[: len(sched.frames)]) - due, link
+
+
+def test_a_stall_delays_only_the_frames_behind_it(protocol: Protocol, stream: Stream) -> None:
+    short = cut(stream, 2000)
+    _, err, _ = _run(short, protocol, 1.0, cost_ns=20_000, stall_at=1000, stall_ns=30_000_000)
+    n = len(err)
+    # a burst of 3-4 frames per sample: the k-th waits for k sends of 20 µs
+    assert err[:999].max() <= 3 * 20_000 and err.min() >= 0
+    assert err[1000] >= 30_000_000 - 4_000_000          # right after the stall: late
+    assert err[-400:].max() <= 3 * 20_000               # caught up: no drift left
+    assert n > 6000
+
+
+def test_speed_factor_scales_the_schedule(protocol: Protocol, stream: Stream) -> None:
+    short = cut(stream, 500)
+    sched, err, link = _run(short, protocol, 4.0, cost_ns=0)
+    assert np.abs(err).max() == 0
+    span = link.times[len(sched.frames) - 1] - link.times[0]
+    assert span == sched.t_us[-1] * 1000 // 4
+
+
+def test_any_sample_rate_replays_at_its_own_timing(protocol: Protocol) -> None:
+    samples = [ImuSample(i, 1_000_000 + i * 9_615 + (i % 3) * 17, 25.0, (0.01, 0.0, 0.0),
+                         (0.0, 0.0, 9.81), None) for i in range(0, 300) if i != 100]
+    s = Stream("104Hz", samples, [], 104.0)
+    sched, err, _ = _run(s, protocol, 1.0, cost_ns=0)
+    assert np.abs(err).max() == 0
+    assert sched.recording_gaps == 1
+    assert wire.quantised(protocol, s)[0][100].seq == 101  # the dropped sample stays dropped
+
+
+def test_nobody_listening_is_reported_not_hung(protocol: Protocol, stream: Stream) -> None:
+    short = cut(stream, 200)
+    with open_link(LinkSettings("virtual", "empty-bus")) as link:
+        t0 = time.monotonic()
+        rep = replay(link, protocol, wire.schedule(protocol, short), MonotonicClock(),
+                     ReplaySettings(speed=1.0, drain_timeout_s=0.3))
+    assert time.monotonic() - t0 < 0.4 + 0.3 + 2.0
+    assert not rep.answered and rep.rx.received == 0
+    assert "NO ANSWER" in rep.summary()
