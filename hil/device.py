@@ -2,10 +2,12 @@
 
 Each complete sample is processed exactly as ``pluto.runtime.firmware.run_offline``
 orders it: due tracker velocities (``push_velocity`` with the sample's own
-time as arrival), ``filter_step``, ``detector_step`` when a window is released,
+time as arrival), ``filter_step`` (the trace row is taken here, as
+``run_offline`` takes it), ``detector_step`` when a window is released,
 ``calibration_step`` when pending. At every detector release (or every
-``output_every`` samples) the device sends ``DEV_STATE`` (carrying the
-sequence number of the sample it answers), ``DEV_POS`` and ``DEV_VEL``.
+``output_every`` samples; a per-sample detector answers every stride) the
+device sends ``DEV_STATE`` (carrying the sequence number of the sample it
+answers), ``DEV_POS`` and ``DEV_VEL``.
 ``HIL_END`` closes a replay: the device answers ``DEV_END``, finishes its
 accounting and (for the next replay) resets. The per-sample trace is kept for
 comparison with the offline run.
@@ -16,7 +18,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 from pluto.hil import protocol as proto
 from pluto.hil.accounting import DUPLICATE, Accounting
@@ -25,22 +27,7 @@ from pluto.hil.protocol import SEQ_SIGNAL, DecodeError, Frame, Unwrapper
 from pluto.hil.samples import ImuSample, Vec3
 from pluto.hil.wire import Assembler
 from pluto.runtime.errors import LinkError
-
-
-class FirmwareLike(Protocol):
-    """The part of ``pluto.runtime.firmware.Firmware`` the device drives."""
-
-    detector_state: int
-    position_world_m: tuple[float, float, float]
-    velocity_world_m_s: tuple[float, float, float]
-
-    def filter_step(self, s: Any) -> bool: ...
-    def detector_step(self) -> int: ...
-    @property
-    def calibration_pending(self) -> bool: ...
-    def calibration_step(self) -> bytes | None: ...
-    def push_velocity(self, arrival_us: int, velocity_world_m_s: Vec3 | None) -> None: ...
-    def reset(self) -> None: ...
+from pluto.runtime.firmware import Firmware
 
 
 @dataclass
@@ -52,16 +39,20 @@ class Trace:
     detector_state: list[int] = field(default_factory=list)
     position_world_m: list[Vec3] = field(default_factory=list)
     velocity_world_m_s: list[Vec3] = field(default_factory=list)
+    verdicts: list[tuple[int, int]] = field(default_factory=list)
     table_writes: list[tuple[int, bytes]] = field(default_factory=list)
 
 
 class Device:
     """Runs ``firmware`` on the samples arriving over ``link``."""
 
-    def __init__(self, link: Link, p: proto.Protocol, firmware: FirmwareLike,
+    def __init__(self, link: Link, p: proto.Protocol, firmware: Firmware,
                  output_every: int = 0, to_sample: Callable[[ImuSample], Any] | None = None,
                  on_report: Callable[[Accounting], None] | None = None) -> None:
         self.link, self.p, self.fw = link, p, firmware
+        if output_every <= 0 and not firmware.window_samples:
+            # a per-sample detector releases no windows: answer at the device cadence
+            output_every = firmware.settings.stride
         self.output_every = output_every
         self.to_sample = to_sample or (lambda s: s)
         self.on_report = on_report
@@ -135,18 +126,18 @@ class Device:
             fw.push_velocity(s.t_us, v)
             self.tracking = v is not None
         released = fw.filter_step(self.to_sample(s))
-        if released:
-            fw.detector_step()
-        if fw.calibration_pending:
-            table = fw.calibration_step()
-            if table is not None:
-                self.trace.table_writes.append((s.seq, table))
         t = self.trace
         t.seq.append(s.seq)
         t.t_us.append(s.t_us)
         t.detector_state.append(int(fw.detector_state))
-        t.position_world_m.append(tuple(fw.position_world_m))  # type: ignore[arg-type]
-        t.velocity_world_m_s.append(tuple(fw.velocity_world_m_s))  # type: ignore[arg-type]
+        t.position_world_m.append(fw.position_world_m)
+        t.velocity_world_m_s.append(fw.velocity_world_m_s)
+        if released:
+            t.verdicts.append((s.seq, fw.detector_step()))
+        if fw.calibration_pending:
+            table = fw.calibration_step()
+            if table is not None:
+                t.table_writes.append((s.seq, table))
         self._processed += 1
         if (released if self.output_every <= 0 else self._processed % self.output_every == 0):
             self._send_outputs(s.seq)

@@ -14,11 +14,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from pluto.hil.accounting import Accounting
 from pluto.hil.clock import Clock
-from pluto.hil.device import Device, FirmwareLike, Trace
+from pluto.hil.device import Device, Trace
 from pluto.hil.fault import FaultLink, FaultRates
 from pluto.hil.link import Link, LinkSettings, open_link
 from pluto.hil.protocol import Protocol
@@ -32,28 +31,29 @@ from pluto.hil.replay import (
 from pluto.hil.samples import Stream
 from pluto.hil.wire import quantised, schedule
 from pluto.runtime.errors import LinkError
+from pluto.runtime.firmware import Firmware, FirmwareTrace
 
 
-def load_firmware(artifacts: Path | None = None, detector: str | None = None) -> FirmwareLike:
+def load_firmware(artifacts: Path | None = None, detector: str | None = None) -> Firmware:
     """The firmware composition of ``pluto.runtime.firmware`` with its default settings
     (``detector`` overrides the detector name; ``artifacts`` is an export folder)."""
     import dataclasses
 
-    from pluto.runtime import firmware
+    from pluto.runtime.firmware import DEFAULT_FIRMWARE_SETTINGS
 
-    settings = firmware.DEFAULT_FIRMWARE_SETTINGS
+    settings = DEFAULT_FIRMWARE_SETTINGS
     if detector is not None:
         settings = dataclasses.replace(settings, detector=detector)
-    return firmware.Firmware(settings, artifacts=artifacts)  # type: ignore[no-any-return]
+    return Firmware(settings, artifacts=artifacts)
 
 
-def offline_trace(fw: FirmwareLike, p: Protocol, stream: Stream) -> Any:
+def offline_trace(fw: Firmware, p: Protocol, stream: Stream) -> FirmwareTrace:
     """``run_offline`` on the samples and velocities exactly as the device receives them."""
-    from pluto.runtime import firmware
+    from pluto.runtime.firmware import run_offline
 
     samples, velocities = quantised(p, stream)
     fw.reset()
-    return firmware.run_offline(fw, samples, velocities)
+    return run_offline(fw, samples, velocities)
 
 
 @dataclass
@@ -65,7 +65,7 @@ class LoopResult:
 
 
 def closed_loop(stream: Stream, host: LinkSettings, device: LinkSettings,
-                fw: FirmwareLike, clock: Clock, settings: ReplaySettings = DEFAULT_REPLAY_SETTINGS,
+                fw: Firmware, clock: Clock, settings: ReplaySettings = DEFAULT_REPLAY_SETTINGS,
                 *, p: Protocol | None = None, faults: FaultRates | None = None, seed: int = 0,
                 wait_ready: Callable[[], object] | None = None,
                 progress: Progress | None = None) -> LoopResult:

@@ -131,11 +131,14 @@ class Protocol:
 
         path = Path(path)
         try:
-            self.db = cantools.database.load_file(str(path), strict=True)
+            db = cantools.database.load_file(str(path), strict=True)
         except FileNotFoundError:
             raise ConfigError(f"{path}: DBC file not found") from None
         except Exception as exc:  # cantools raises many parser error types
             raise ConfigError(f"{path}: not a valid DBC file ({exc})") from None
+        if not isinstance(db, cantools.database.can.Database):
+            raise ConfigError(f"{path}: not a CAN database (DBC/KCD/SYM)")
+        self.db = db
         self.path = path
         self.messages: dict[str, Any] = {}
         self.specs: dict[str, dict[str, SignalSpec]] = {}

@@ -62,6 +62,7 @@ class ReplayReport:
     duration_s: float
     rx: Accounting
     answered: bool
+    outputs: dict[int, dict[str, Any]] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def error_percentiles(self) -> dict[str, float]:
@@ -103,6 +104,7 @@ class _Receiver(threading.Thread):
         self._unwrap = {n: Unwrapper(protocol.messages[n].get_signal_by_name(s).length)
                         for n, s in SEQ_SIGNAL.items() if n.startswith("DEV_")}
         self._answer = Unwrapper(16)
+        self.outputs: dict[int, dict[str, Any]] = {}   # OutSeq -> decoded device outputs
 
     def run(self) -> None:
         try:
@@ -131,10 +133,19 @@ class _Receiver(threading.Thread):
         if name not in self._unwrap:
             return  # host traffic seen on a shared bus
         seq = self._unwrap[name](raw["OutSeq"])
-        if self.acc.stream(name).feed(seq) == "new" and name == "DEV_STATE":
+        if self.acc.stream(name).feed(seq) == "duplicate":
+            return
+        out = self.outputs.setdefault(seq, {})
+        sp = self.p.specs[name]
+        if name == "DEV_STATE":
             answer = self._answer(raw["AnswerSeq"])
+            out.update(answer_seq=answer, detector_state=raw["DetectorState"],
+                       health=raw["Health"])
             if 0 <= answer < len(self.sent_ns) and self.sent_ns[answer] > 0:
                 self.acc.latency_us.append((now - int(self.sent_ns[answer])) / 1e3)
+        else:
+            key = "position_world_m" if name == "DEV_POS" else "velocity_world_m_s"
+            out[key] = tuple(sp[k].to_value(raw[k]) for k in sp if k != "OutSeq")
 
 
 def _drain(rx: _Receiver, timeout_s: float) -> None:
@@ -209,4 +220,5 @@ def replay(link: Link, protocol: Protocol, sched: Schedule, clock: Clock,
                         f"received {rx.acc.received}")
     rx.acc.link_errors.update(link.errors)
     return ReplayReport(n, sent, failed, late, error_us, duration, rx.acc, rx.acc.ended,
+                        rx.outputs,
                         {"recording_gaps": sched.recording_gaps, "speed": settings.speed})

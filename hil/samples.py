@@ -1,7 +1,9 @@
 """What a replay streams: a recording as IMU samples and tracker velocities.
 
 A raw-flavour subject becomes ``ImuSample``s (the firmware's input type) and
-tracker velocity updates ``(arrival_us, velocity | None)``. A recording that
+tracker velocity updates ``(arrival_us, velocity | None)``, exactly as
+:mod:`pluto.recordings.device_input` makes them for the simulator and the
+evaluation (no motion capture: no velocities). A recording that
 does not read cleanly (what ``pluto data check`` reports as an error) is
 refused with :class:`RecordingFormatError`.
 """
@@ -12,23 +14,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from pluto.recordings import dataset
+from pluto.recordings import dataset, device_input
 from pluto.runtime.errors import RecordingFormatError
+from pluto.runtime.firmware import ImuSample
+
+__all__ = ["ImuSample", "Stream", "Vec3", "Velocity", "load_stream", "subject_folder"]
 
 Vec3 = tuple[float, float, float]
 Velocity = tuple[int, Vec3 | None]
-
-
-@dataclass(frozen=True, slots=True)
-class ImuSample:
-    """One raw IMU sample (the field layout of ``pluto.runtime.firmware.ImuSample``)."""
-
-    seq: int
-    t_us: int
-    temperature_c: float
-    gyro_rad_s: Vec3
-    accel_m_s2: Vec3
-    mag_ut: Vec3 | None
 
 
 @dataclass(frozen=True)
@@ -70,42 +63,6 @@ def load_stream(path: Path) -> Stream:
 
 
 def _from_raw(raw: dataset.RawSubject) -> tuple[list[ImuSample], list[Velocity]]:
-    try:
-        from pluto.runtime import firmware  # the firmware composition, when it is there
-    except ImportError:
-        firmware = None  # type: ignore[assignment]
-    if firmware is not None and hasattr(firmware, "load_raw_samples"):
-        loaded = firmware.load_raw_samples(raw)
-        if isinstance(loaded, tuple):
-            return list(loaded[0]), list(loaded[1])
-        return list(loaded), []
-    return _samples_fallback(raw), []
-
-
-def _samples_fallback(raw: dataset.RawSubject) -> list[ImuSample]:
-    import numpy as np
-
-    t_s = raw.accel_m_s2.t_s
-    period = float(np.median(np.diff(t_s)))
-    seq = np.rint((t_s - t_s[0]) / period).astype(np.int64)
-    mag_at: dict[int, Vec3] = {}
-    if raw.mag_ut is not None:
-        idx = np.searchsorted(t_s, raw.mag_ut.t_s)
-        for i, j in enumerate(idx):
-            if j < len(t_s) and abs(t_s[j] - raw.mag_ut.t_s[i]) < 1e-6:
-                v = raw.mag_ut.values[i]
-                mag_at[int(j)] = (float(v[0]), float(v[1]), float(v[2]))
-    temp = np.full(len(t_s), np.nan)
-    if raw.temperature_c is not None:
-        k = np.searchsorted(raw.temperature_c.t_s, t_s, side="right") - 1
-        ok = k >= 0
-        temp[ok] = raw.temperature_c.values[k[ok], 0]
-    out = []
-    for i in range(len(t_s)):
-        a, g = raw.accel_m_s2.values[i], raw.gyro_rad_s.values[i]
-        out.append(ImuSample(
-            int(seq[i]), round(float(t_s[i]) * 1e6), float(temp[i]),
-            (float(g[0]), float(g[1]), float(g[2])), (float(a[0]), float(a[1]), float(a[2])),
-            mag_at.get(i),
-        ))
-    return out
+    samples = device_input.imu_samples(raw)
+    velocities = [] if raw.mocap is None else device_input.tracker_velocities(raw)
+    return samples, velocities

@@ -16,7 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from pluto.hil.protocol import Frame, Protocol, Unwrapper
+from pluto.hil.protocol import Frame, Protocol, SignalSpec, Unwrapper
 from pluto.hil.samples import ImuSample, Stream, Vec3, Velocity
 
 
@@ -234,6 +234,6 @@ class Assembler:
             self._done = first
 
 
-def _vec(sp: dict[str, object], raw: dict[str, int], *names: str) -> Vec3:
-    x, y, z = (sp[n].to_value(raw[n]) for n in names)  # type: ignore[attr-defined]
+def _vec(sp: dict[str, SignalSpec], raw: dict[str, int], *names: str) -> Vec3:
+    x, y, z = (sp[n].to_value(raw[n]) for n in names)
     return (x, y, z)

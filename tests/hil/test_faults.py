@@ -15,8 +15,7 @@ from pluto.hil.link import LinkSettings, open_link
 from pluto.hil.protocol import Protocol
 from pluto.hil.replay import replay
 from pluto.hil.samples import Stream
-
-from .standin import StandInFirmware
+from pluto.runtime.firmware import Firmware, FirmwareSettings
 
 
 def test_one_percent_of_each_fault_is_counted_exactly(protocol: Protocol, stream: Stream) -> None:
@@ -25,7 +24,7 @@ def test_one_percent_of_each_fault_is_counted_exactly(protocol: Protocol, stream
     dev_link = open_link(LinkSettings("virtual", "faults"))
     faulty = FaultLink(host, FaultRates(), seed=7,
                        protect=frozenset({protocol.ids["HIL_END"]}))
-    device = Device(dev_link, protocol, StandInFirmware())
+    device = Device(dev_link, protocol, Firmware(FirmwareSettings(detector="otsu")))
     t = threading.Thread(target=device.run, kwargs={"replays": 1, "idle_timeout_s": 10.0})
     t.start()
     report = replay(faulty, protocol, sched, ManualClock(),

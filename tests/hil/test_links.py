@@ -50,7 +50,7 @@ def test_every_frame_arrives_in_order(kind: str) -> None:
 
 @pytest.mark.parametrize("kind", ["slcan", "uart"])
 def test_pulled_plug_is_a_link_error(kind: str) -> None:
-    with link_pair(kind, "plug") as (hs, ds, relay):
+    with link_pair(kind, "plug") as (_hs, ds, relay):
         rx = open_link(ds)
         relay.close()
         with pytest.raises(LinkError, match="link lost"):

@@ -56,10 +56,10 @@ def test_a_stall_delays_only_the_frames_behind_it(protocol: Protocol, stream: St
     short = cut(stream, 2000)
     _, err, _ = _run(short, protocol, 1.0, cost_ns=20_000, stall_at=1000, stall_ns=30_000_000)
     n = len(err)
-    # a burst of 3-4 frames per sample: the k-th waits for k sends of 20 µs
-    assert err[:999].max() <= 3 * 20_000 and err.min() >= 0
+    # a burst of up to 5 frames per tick (velocity + 4 of a sample): the k-th waits k sends
+    assert err[:999].max() <= 4 * 20_000 and err.min() >= 0
     assert err[1000] >= 30_000_000 - 4_000_000          # right after the stall: late
-    assert err[-400:].max() <= 3 * 20_000               # caught up: no drift left
+    assert err[-400:].max() <= 4 * 20_000               # caught up: no drift left
     assert n > 6000
 
 

@@ -1,0 +1,65 @@
+"""Closed loop equals offline: a recording replayed into the device emulator gives the same
+detector states, trajectory, verdicts and table writes as ``run_offline`` on the same
+wire-quantised samples — over python-can virtual, slcan on a fake adapter (ptys) and the
+framed UART on a null-modem pty pair — and the output frames the host decodes are the
+offline values to the output signals' resolution."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pluto.hil.clock import MonotonicClock
+from pluto.hil.fake_adapter import FakeSlcanAdapter
+from pluto.hil.loop import closed_loop, offline_trace
+from pluto.hil.protocol import Protocol
+from pluto.hil.replay import ReplaySettings
+from pluto.hil.samples import Stream
+from pluto.runtime.firmware import Firmware, FirmwareSettings
+from tests.runtime.test_firmware import EnergyWindow
+
+from .conftest import cut, link_pair
+
+N = 2500  # samples: 5 s of the test subject, replayed at 4×
+
+
+def _firmware(kind: str) -> Any:
+    if kind == "otsu":
+        return Firmware(FirmwareSettings(detector="otsu"))
+    return Firmware(FirmwareSettings(detector="otsu"), detector=EnergyWindow(32))
+
+
+@pytest.mark.parametrize(("link", "detector"), [
+    ("virtual", "window"), ("slcan", "window"), ("uart", "otsu")])
+def test_closed_loop_equals_offline(protocol: Protocol, stream: Stream, link: str,
+                                    detector: str) -> None:
+    short = cut(stream, N)
+    assert short.velocities, "the test subject has tracker velocities"
+    ref = offline_trace(_firmware(detector), protocol, short)
+    with link_pair(link, f"loop-{link}") as (host, dev, relay):
+        ready = (lambda: relay.wait_open(2)) if isinstance(relay, FakeSlcanAdapter) else None
+        res = closed_loop(short, host, dev, _firmware(detector), MonotonicClock(),
+                          ReplaySettings(speed=4.0), p=protocol, wait_ready=ready)
+    t = res.trace
+    assert res.device.totals()["lost"] == 0 and res.device.ended
+    np.testing.assert_array_equal(np.asarray(t.seq), ref.seq)
+    np.testing.assert_array_equal(np.asarray(t.t_us), ref.t_us)
+    np.testing.assert_array_equal(np.asarray(t.detector_state), ref.detector_state)
+    np.testing.assert_array_equal(np.asarray(t.position_world_m), ref.position_world_m)
+    np.testing.assert_array_equal(np.asarray(t.velocity_world_m_s), ref.velocity_world_m_s)
+    assert t.verdicts == ref.verdicts and t.table_writes == ref.table_writes
+    assert len(set(ref.detector_state.tolist())) == 2  # both states occur: not a trivial run
+    # what came back over the wire: the offline values at the answered samples
+    rep = res.replay
+    assert rep.answered and rep.rx.lost == 0 and rep.rx.latency_us
+    row = {int(s): i for i, s in enumerate(ref.seq)}
+    assert len(rep.outputs) == (len(ref.verdicts) if detector == "window" else N // 50)
+    for out in rep.outputs.values():
+        i = row[out["answer_seq"]]
+        assert out["detector_state"] == ref.detector_state[i]
+        np.testing.assert_allclose(out["position_world_m"], ref.position_world_m[i],
+                                   atol=0.0005 + 1e-9)
+        np.testing.assert_allclose(out["velocity_world_m_s"], ref.velocity_world_m_s[i],
+                                   atol=0.00005 + 1e-9)
