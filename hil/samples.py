@@ -32,6 +32,7 @@ class Stream:
     samples: Sequence[ImuSample]
     velocities: Sequence[Velocity]
     rate_hz: float
+    renumbered: int = 0   # samples whose sequence number collided with the previous one
 
 
 def subject_folder(path: Path) -> Path:
@@ -57,9 +58,29 @@ def load_stream(path: Path) -> Stream:
     samples, velocities = _from_raw(raw)
     if len(samples) < 2:
         raise RecordingFormatError(f"{folder}: fewer than 2 IMU samples")
+    samples, renumbered = strictly_increasing(samples)
     span_s = (samples[-1].t_us - samples[0].t_us) / 1e6
     rate = (samples[-1].seq - samples[0].seq) / span_s if span_s > 0 else 0.0
-    return Stream(folder.name, samples, velocities, rate)
+    return Stream(folder.name, samples, velocities, rate, renumbered)
+
+
+def strictly_increasing(samples: Sequence[ImuSample]) -> tuple[list[ImuSample], int]:
+    """Samples whose ``seq`` never repeats or goes back (the wire accounts by it): a
+    colliding number becomes the previous one + 1. Returns the samples and how many
+    were renumbered. (Numbering by nominal periods from a rate measured on a short,
+    jittery recording can give two samples one number.)"""
+    import dataclasses
+
+    out: list[ImuSample] = []
+    fixed = 0
+    last = None
+    for s in samples:
+        if last is not None and s.seq <= last:
+            s = dataclasses.replace(s, seq=last + 1)
+            fixed += 1
+        out.append(s)
+        last = s.seq
+    return out, fixed
 
 
 def _from_raw(raw: dataset.RawSubject) -> tuple[list[ImuSample], list[Velocity]]:

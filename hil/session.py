@@ -37,7 +37,9 @@ def source_schedule(path: Path, p: Protocol) -> tuple[Schedule, list[int], str]:
         stream = load_stream(path)
         return (schedule(p, stream), [s.seq for s in stream.samples],
                 f"{stream.name}: {len(stream.samples)} samples at {stream.rate_hz:.1f} Hz, "
-                f"{len(stream.velocities)} tracker updates")
+                f"{len(stream.velocities)} tracker updates"
+                + (f"; {stream.renumbered} colliding sample numbers renumbered"
+                   if stream.renumbered else ""))
     if path.suffix.lower() in READ_SUFFIXES or path.is_file():
         sched, seqs = log_schedule(path, p)
         return sched, seqs, f"{path.name}: {len(sched.frames)} frames from a bus log"

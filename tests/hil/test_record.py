@@ -1,0 +1,76 @@
+"""Bus logs: a closed loop recorded to ASC and BLF by a third node, then replayed from the
+log into a fresh device, which computes the same trace; unknown formats refused."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pluto.hil import wire
+from pluto.hil.clock import ManualClock, MonotonicClock
+from pluto.hil.device import Device
+from pluto.hil.link import LinkSettings, open_link
+from pluto.hil.loop import closed_loop
+from pluto.hil.protocol import Protocol
+from pluto.hil.recorder import log_schedule, record
+from pluto.hil.replay import ReplaySettings, replay
+from pluto.hil.samples import Stream
+from pluto.runtime.errors import ConfigError, RecordingFormatError
+from pluto.runtime.firmware import Firmware, FirmwareSettings
+
+from .conftest import cut
+
+
+def _otsu() -> Firmware:
+    return Firmware(FirmwareSettings(detector="otsu"))
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_record_then_replay_from_the_log(protocol: Protocol, stream: Stream, tmp_path: Path,
+                                         suffix: str) -> None:
+    short = cut(stream, 1000)
+    bus = LinkSettings("virtual", f"rec{suffix}")
+    out = tmp_path / f"bus{suffix}"
+    with open_link(bus) as rec_link:
+        result: dict[str, object] = {}
+        t = threading.Thread(target=lambda: result.update(
+            rep=record(rec_link, out, protocol, until_end=True, duration_s=30)))
+        t.start()
+        first = closed_loop(short, bus, bus, _otsu(), MonotonicClock(),
+                            ReplaySettings(speed=4.0), p=protocol)
+        t.join(30)
+    assert out.is_file() and not list(tmp_path.glob(".*"))  # renamed into place, no temp left
+    sched, seqs = log_schedule(out, protocol)
+    original = wire.schedule(protocol, short)
+    assert [(f.arbitration_id, f.data) for f in sched.frames] == [
+        (f.arbitration_id, f.data) for f in original.frames]
+    assert sched.samples == original.samples and seqs == [s.seq for s in short.samples]
+    # the log's own timing, within the 4× replay's scheduling error
+    span_log, span_rec = sched.t_us[-1], original.t_us[-1] / 4
+    assert abs(span_log - span_rec) < 0.1 * span_rec
+    # replay the log into a fresh device: the same trace as the first run
+    dev_bus = LinkSettings("virtual", f"again{suffix}")
+    with open_link(dev_bus) as dl, open_link(dev_bus) as hl:
+        dev = Device(dl, protocol, _otsu())
+        th = threading.Thread(target=dev.run, kwargs={"replays": 1, "idle_timeout_s": 10})
+        th.start()
+        rep = replay(hl, protocol, sched, ManualClock(), sample_seqs=seqs)
+        th.join(20)
+    assert rep.answered and dev.reports[0].totals()["lost"] == 0
+    np.testing.assert_array_equal(dev.last_trace.position_world_m,
+                                  first.trace.position_world_m)
+    assert dev.last_trace.detector_state == first.trace.detector_state
+
+
+def test_unknown_log_formats_are_refused(protocol: Protocol, tmp_path: Path) -> None:
+    (tmp_path / "x.pcap").write_bytes(b"\x00" * 10)
+    with pytest.raises(RecordingFormatError, match="unknown log format"):
+        log_schedule(tmp_path / "x.pcap", protocol)
+    (tmp_path / "bad.blf").write_bytes(b"not a blf file")
+    with pytest.raises(RecordingFormatError, match="bad.blf"):
+        log_schedule(tmp_path / "bad.blf", protocol)
+    with open_link(LinkSettings("virtual", "nolog")) as link, pytest.raises(ConfigError):
+        record(link, tmp_path / "x.txt", protocol)
