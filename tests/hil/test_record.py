@@ -70,7 +70,7 @@ def test_unknown_log_formats_are_refused(protocol: Protocol, tmp_path: Path) -> 
     with pytest.raises(RecordingFormatError, match="unknown log format"):
         log_schedule(tmp_path / "x.pcap", protocol)
     (tmp_path / "bad.blf").write_bytes(b"not a blf file")
-    with pytest.raises(RecordingFormatError, match="bad.blf"):
+    with pytest.raises(RecordingFormatError, match=r"bad\.blf"):
         log_schedule(tmp_path / "bad.blf", protocol)
     with open_link(LinkSettings("virtual", "nolog")) as link, pytest.raises(ConfigError):
         record(link, tmp_path / "x.txt", protocol)

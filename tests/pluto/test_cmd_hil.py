@@ -70,6 +70,7 @@ def test_pulled_plug_is_reported_without_traceback(tmp_path: Path) -> None:
     ad.close()
     out, err = dev.communicate(timeout=30)
     assert dev.returncode == 2
+    assert "DISCONNECTED" in out and "received 0" in out  # what came in before the plug went
     assert "Traceback" not in err and "link lost" in err
     assert len(err.strip().splitlines()) == 1
 
