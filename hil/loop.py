@@ -107,3 +107,46 @@ def closed_loop(stream: Stream, host: LinkSettings, device: LinkSettings,
         raise LinkError(f"device on {device.interface} {device.channel} did not finish")
     injected = dict(host_link.injected) if isinstance(host_link, FaultLink) else {}
     return LoopResult(report, emulator.reports[0], emulator.last_trace, injected)
+
+
+@dataclass
+class DemoResult:
+    loop: LoopResult
+    samples: int
+    seconds: float
+    identical: bool
+    mismatched_samples: int
+
+
+def compare(trace: Trace, ref: FirmwareTrace) -> int:
+    """Samples at which the device's trace differs from the offline one (all of them when
+    the sample numbers differ)."""
+    import numpy as np
+
+    if list(trace.seq) != ref.seq.tolist():
+        return max(len(trace.seq), len(ref.seq))
+    bad = np.asarray(trace.detector_state) != ref.detector_state
+    bad |= (np.asarray(trace.position_world_m) != ref.position_world_m).any(axis=1)
+    bad |= (np.asarray(trace.velocity_world_m_s) != ref.velocity_world_m_s).any(axis=1)
+    return int(bad.sum()) + (trace.verdicts != ref.verdicts) + (
+        trace.table_writes != ref.table_writes)
+
+
+def demo_loop(subject: Path, artifacts: Path | None, seconds: float, speed: float,
+              clock: Clock, progress: Progress | None = None) -> DemoResult:
+    """The demo's HIL stage: the first ``seconds`` of ``subject`` through the device
+    emulator (default firmware, detector from ``artifacts``) over python-can's virtual
+    bus, and the comparison with ``run_offline`` on the wire-quantised samples."""
+    from pluto.hil.samples import head, load_stream
+
+    full = load_stream(subject)
+    n = min(len(full.samples), max(2, int(seconds * full.rate_hz)))
+    stream = head(full, n)
+    p = Protocol()
+    bus = LinkSettings("virtual", f"pluto-demo-{time.monotonic_ns()}")
+    res = closed_loop(stream, bus, bus, load_firmware(artifacts), clock,
+                      ReplaySettings(speed=speed), p=p, progress=progress)
+    ref = offline_trace(load_firmware(artifacts), p, stream)
+    bad = compare(res.trace, ref)
+    return DemoResult(res, n, (stream.samples[-1].t_us - stream.samples[0].t_us) / 1e6,
+                      bad == 0, bad)

@@ -18,7 +18,7 @@ from pluto.recordings import dataset, device_input
 from pluto.runtime.errors import RecordingFormatError
 from pluto.runtime.firmware import ImuSample
 
-__all__ = ["ImuSample", "Stream", "Vec3", "Velocity", "load_stream", "subject_folder"]
+__all__ = ["ImuSample", "Stream", "Vec3", "Velocity", "head", "load_stream", "subject_folder"]
 
 Vec3 = tuple[float, float, float]
 Velocity = tuple[int, Vec3 | None]
@@ -62,6 +62,14 @@ def load_stream(path: Path) -> Stream:
     span_s = (samples[-1].t_us - samples[0].t_us) / 1e6
     rate = (samples[-1].seq - samples[0].seq) / span_s if span_s > 0 else 0.0
     return Stream(folder.name, samples, velocities, rate, renumbered)
+
+
+def head(stream: Stream, samples: int) -> Stream:
+    """The first ``samples`` samples of ``stream`` and the velocities arriving meanwhile."""
+    kept = list(stream.samples[:samples])
+    end = kept[-1].t_us
+    return Stream(stream.name, kept, [v for v in stream.velocities if v[0] <= end],
+                  stream.rate_hz, stream.renumbered)
 
 
 def strictly_increasing(samples: Sequence[ImuSample]) -> tuple[list[ImuSample], int]:

@@ -2,9 +2,10 @@
 
 Stages in data-flow order: synthetic recordings → train Pluto (TCN + logit
 LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
-report) → [firmware simulation and hardware-in-the-loop replay slot in here
-when they are built] → evaluation report. Nothing needs hardware, a network
-or a GPU. Everything goes under ``out`` (replaced on each run).
+report) → [firmware simulation slots in here when it is built] →
+hardware-in-the-loop replay of a part of the test subject into the device
+emulator → evaluation report. Nothing needs hardware, a network or a GPU.
+Everything goes under ``out`` (replaced on each run).
 
 With ``real_data`` (the CLI passes :data:`DEFAULT_REAL_DATA` when that folder
 exists) the report gets the real-data sanity section: the demo's detectors on
@@ -45,13 +46,30 @@ DEFAULT_REAL_DATA = Path("../shared/data/classyglass_head_imu")
 
 NOT_BUILT = (
     ("firmware simulation", "cycle-counted MCU simulation of the firmware (not built yet)"),
-    ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
 )
+HIL_SECONDS = {False: 10.0, True: 5.0}  # recording seconds the HIL stage replays (quick: True)
 
 
 def _stage(k: int, text: str) -> float:
     print(f"[{k}/6] {text}", flush=True)
     return time.perf_counter()
+
+
+def _hil_stage(data: Path, artifacts: Path, seconds: float, json_path: Path) -> Path:
+    from pluto.hil.accounting import write_json
+    from pluto.hil.clock import MonotonicClock
+    from pluto.hil.loop import demo_loop
+
+    r = demo_loop(data / "raw" / "test", artifacts, seconds, 1.0, MonotonicClock())
+    for line in (r.loop.replay.summary() + "\n" + r.loop.device.summary()).splitlines():
+        print(f"      {line}")
+    print(f"      closed loop vs offline (run_offline on the wire-quantised samples, "
+          f"{r.samples} samples): "
+          + ("identical detector states and trajectory" if r.identical
+             else f"{r.mismatched_samples} samples DIFFER"))
+    write_json(json_path, {"replay": r.loop.replay.as_dict(), "device": r.loop.device.as_dict(),
+                           "samples": r.samples, "identical_to_offline": r.identical})
+    return json_path
 
 
 def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
@@ -98,6 +116,11 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
 
     for k, (name, what) in enumerate(NOT_BUILT, start=4):
         print(f"[{k}/6] {name}: {what}")
+
+    t0 = _stage(5, f"hardware-in-the-loop: the first {HIL_SECONDS[quick]:g} s of the test "
+                "subject replayed at 1× into the device emulator over python-can's virtual bus")
+    written["hil"] = _hil_stage(data, exp.out_dir, HIL_SECONDS[quick], out / "hil.json")
+    print(f"      {written['hil']} in {time.perf_counter() - t0:.0f} s")
 
     real = "" if real_data is None else f"; real-data section from {real_data}"
     t0 = _stage(6, f"evaluation: paper metrics, tracking-failure drift, report + figures{real}")

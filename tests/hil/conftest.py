@@ -12,7 +12,7 @@ import pytest
 from pluto.hil.fake_adapter import FakeSlcanAdapter, NullModem
 from pluto.hil.link import LinkSettings
 from pluto.hil.protocol import Protocol
-from pluto.hil.samples import Stream, load_stream
+from pluto.hil.samples import Stream, head, load_stream
 
 
 @pytest.fixture(scope="session")
@@ -33,10 +33,7 @@ def stream(subject: Path) -> Stream:
 
 def cut(stream: Stream, n: int) -> Stream:
     """The first ``n`` samples of ``stream`` and the velocities that arrive during them."""
-    samples = list(stream.samples[:n])
-    end = samples[-1].t_us
-    return Stream(stream.name, samples, [v for v in stream.velocities if v[0] <= end],
-                  stream.rate_hz)
+    return head(stream, n)
 
 
 @contextlib.contextmanager

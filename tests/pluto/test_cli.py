@@ -68,6 +68,7 @@ def test_synth_md_and_demo_quick(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["demo", "--quick", "--out", str(tmp_path / "demo")]) == 0
     text = capsys.readouterr().out
     assert "not built yet" in text
+    assert "hardware-in-the-loop" in text and "identical detector states and trajectory" in text
     assert (tmp_path / "demo" / "data" / "md" / "test").is_dir()
     listed = [line.split()[-1].rstrip("/") for line in text.split("written:")[1].splitlines()
               if line.strip()]

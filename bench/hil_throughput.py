@@ -1,0 +1,213 @@
+"""HIL bridge throughput: 500 Hz for 60 s over slcan on a pty, send-time error against
+python-can's MessageSync in the same run, and the highest sustained speed factor per link.
+
+    .venv/bin/python bench/hil_throughput.py [--seconds 60] [--out bench/hil_throughput.json]
+
+Synthetic data (``pluto data synth``, seed 0). The fake SLCAN adapter
+(``pluto hil fake-adapter``) and the device emulator (``pluto hil device``,
+detector ``otsu``) each run in their own process, as a user would run them;
+the replay runs here. The virtual bus is in-process only, so its device runs
+in a thread of this process.
+
+Pass 1 is our replay (absolute schedule, sleep then spin); pass 2 sends the same
+frames through ``can.MessageSync`` (absolute schedule, plain ``time.sleep``) on
+the same link, with the same receiving thread. Both passes are accounted by the
+device emulator. "Sustained" speed: the device received every frame (nothing
+lost, no failed send, its end frame came back) and the replay's p99 send-time
+error stayed under 1 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pluto.hil.clock import MonotonicClock
+from pluto.hil.device import Device
+from pluto.hil.link import Link, LinkSettings, open_link
+from pluto.hil.protocol import Protocol
+from pluto.hil.replay import ReplaySettings, replay
+from pluto.hil.samples import Stream, head, load_stream
+from pluto.hil.wire import Schedule, end_frame, schedule
+from pluto.recordings.synth.generate import write_dataset
+from pluto.recordings.synth.profile import SynthSettings
+from pluto.runtime.firmware import Firmware, FirmwareSettings
+
+PLUTO = [sys.executable, "-u", "-m", "pluto.cli"]
+SPEEDS = (1, 2, 4, 8, 16, 32)
+
+
+def _percentiles(e: np.ndarray) -> dict[str, float]:
+    return {f"p{q}": round(float(np.percentile(e, q)), 1) for q in (50, 90, 99, 99.9)} | {
+        "max": round(float(e.max()), 1)}
+
+
+class _Relay:
+    """``pluto hil fake-adapter`` (or ``--null-modem``) in its own process."""
+
+    def __init__(self, null_modem: bool) -> None:
+        args = [*PLUTO, "hil", "fake-adapter"] + (["--null-modem"] if null_modem else [])
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+        self.paths: list[str] = []
+        assert self.proc.stdout is not None
+        while len(self.paths) < 2:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise RuntimeError("fake adapter did not start")
+            if "--channel" in line:
+                self.paths.append(line.split()[0])
+
+    def close(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(10)
+
+
+def _device_process(iface: str, channel: str, replays: int, json_path: Path) -> Any:
+    proc = subprocess.Popen(
+        [*PLUTO, "hil", "device", "--interface", iface, "--channel", channel, "--detector",
+         "otsu", "--replays", str(replays), "--json", str(json_path)],
+        stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    proc.stdout.readline()  # "device emulator on ...; waiting for frames"
+    time.sleep(0.3)
+    return proc
+
+
+def _message_sync_pass(link: Link, p: Protocol, sched: Schedule) -> dict[str, Any]:
+    """The same frames through python-can's MessageSync; error = yield time − due time."""
+    import can
+
+    msgs = [can.Message(timestamp=t / 1e6, arbitration_id=f.arbitration_id, data=f.data,
+                        is_extended_id=False) for t, f in zip(sched.t_us, sched.frames,
+                                                               strict=True)]
+    stop = threading.Event()
+    got = [0]
+
+    def rx() -> None:
+        while not stop.is_set():
+            if link.recv(0.02) is not None:
+                got[0] += 1
+
+    th = threading.Thread(target=rx, daemon=True)
+    th.start()
+    err = np.zeros(len(msgs))
+    start = time.perf_counter()
+    for i, m in enumerate(can.MessageSync(msgs, timestamps=True)):
+        now = time.perf_counter()
+        err[i] = (now - start - m.timestamp) * 1e6
+        link.send(sched.frames[i])
+    link.send(end_frame(p, sched))
+    time.sleep(3.0)
+    stop.set()
+    th.join(2)
+    return {"send_error_us": _percentiles(err), "late_1ms": int((err > 1000).sum()),
+            "answers": got[0]}
+
+
+def throughput(stream: Stream, p: Protocol, work: Path) -> dict[str, Any]:
+    sched = schedule(p, stream)
+    relay = _Relay(null_modem=False)
+    dev_json = work / "slcan_device.json"
+    dev = _device_process("slcan", relay.paths[1], 2, dev_json)
+    try:
+        with open_link(LinkSettings("slcan", relay.paths[0], 1_000_000)) as link:
+            ours = replay(link, p, sched, MonotonicClock(), ReplaySettings(drain_timeout_s=5),
+                          sample_seqs=[s.seq for s in stream.samples])
+            ms = _message_sync_pass(link, p, sched)
+        dev.wait(60)
+    finally:
+        relay.close()
+    reports = json.loads(dev_json.read_text())["replays"]
+    return {
+        "frames": len(sched.frames), "samples": sched.samples,
+        "seconds": (stream.samples[-1].t_us - stream.samples[0].t_us) / 1e6,
+        "ours": {"send_error_us": ours.error_percentiles(), "late_1ms": ours.late,
+                 "failed": ours.failed, "answered": ours.answered,
+                 "latency_us": ours.rx.latency_percentiles(),
+                 "device": reports[0]["totals"]},
+        "message_sync": ms | {"device": reports[1]["totals"] if len(reports) > 1 else None},
+    }
+
+
+def _sustained(link: str, stream: Stream, p: Protocol, speed: float, work: Path) -> dict[str, Any]:
+    sched = schedule(p, stream)
+    seqs = [s.seq for s in stream.samples]
+    settings = ReplaySettings(speed=speed, drain_timeout_s=3)
+    if link == "virtual":
+        bus = LinkSettings("virtual", f"bench-{speed}")
+        with open_link(bus) as dl, open_link(bus) as hl:
+            device = Device(dl, p, Firmware(FirmwareSettings(detector="otsu")))
+            th = threading.Thread(target=device.run, kwargs={"replays": 1,
+                                                             "idle_timeout_s": 10})
+            th.start()
+            time.sleep(0.1)
+            rep = replay(hl, p, sched, MonotonicClock(), settings, sample_seqs=seqs)
+            th.join(60)
+        totals = device.reports[0].totals() if device.reports else None
+    else:
+        relay = _Relay(null_modem=link == "uart")
+        js = work / f"{link}_{speed}.json"
+        iface = "slcan" if link == "slcan" else "uart"
+        dev = _device_process(iface, relay.paths[1], 1, js)
+        try:
+            with open_link(LinkSettings(iface, relay.paths[0], 1_000_000, 2_000_000)) as hl:
+                rep = replay(hl, p, sched, MonotonicClock(), settings, sample_seqs=seqs)
+            dev.wait(60)
+        except subprocess.TimeoutExpired:
+            dev.kill()
+        finally:
+            relay.close()
+        totals = json.loads(js.read_text())["replays"][0]["totals"] if js.exists() else None
+    e = rep.error_percentiles()
+    ok = (totals is not None and totals["lost"] == 0 and totals["corrupted"] == 0
+          and rep.failed == 0 and rep.answered and e["p99"] < 1000)
+    return {"speed": speed, "ok": ok, "send_error_us": e, "device": totals,
+            "failed": rep.failed, "answered": rep.answered}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--speed-seconds", type=float, default=10.0)
+    ap.add_argument("--out", type=Path, default=Path("bench/hil_throughput.json"))
+    args = ap.parse_args()
+    p = Protocol()
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        data = write_dataset(work / "set", SynthSettings(subjects=2, minutes=2.5, seed=0),
+                             progress=False)
+        full = load_stream(data / "raw" / "test")
+        n = int(args.seconds * 500)
+        if len(full.samples) < n:
+            raise SystemExit(f"test subject has {len(full.samples)} samples, need {n}")
+        result: dict[str, Any] = {"machine_load_1min": Path("/proc/loadavg").read_text().split()[0]}
+        result["slcan_500hz"] = throughput(head(full, n), p, work)
+        print(json.dumps(result["slcan_500hz"], indent=1), flush=True)
+        short = head(full, int(args.speed_seconds * 500))
+        result["max_speed"] = {}
+        for link in ("virtual", "slcan", "uart"):
+            rows = []
+            for speed in SPEEDS:
+                row = _sustained(link, short, p, speed, work)
+                rows.append(row)
+                print(link, json.dumps(row), flush=True)
+                if not row["ok"]:
+                    break
+            ok = [r["speed"] for r in rows if r["ok"]]
+            result["max_speed"][link] = {"max_sustained": max(ok) if ok else None, "rows": rows}
+        result["machine_load_1min_end"] = Path("/proc/loadavg").read_text().split()[0]
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
