@@ -1,7 +1,7 @@
 """HIL bridge throughput: 500 Hz for 60 s over slcan on a pty, send-time error against
 python-can's MessageSync in the same run, and the highest sustained speed factor per link.
 
-    .venv/bin/python bench/hil_throughput.py [--seconds 60] [--out bench/hil_throughput.json]
+    .venv/bin/python bench/hil_throughput.py [--seconds 60] [--realtime] [--out FILE.json]
 
 Synthetic data (``pluto data synth``, seed 0). The fake SLCAN adapter
 (``pluto hil fake-adapter``) and the device emulator (``pluto hil device``,
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from pluto.hil.clock import MonotonicClock
+from pluto.hil.clock import MonotonicClock, realtime_priority
 from pluto.hil.device import Device
 from pluto.hil.link import Link, LinkSettings, open_link
 from pluto.hil.protocol import Protocol
@@ -179,7 +179,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--speed-seconds", type=float, default=10.0)
     ap.add_argument("--out", type=Path, default=Path("bench/hil_throughput.json"))
+    ap.add_argument("--realtime", action="store_true",
+                    help="run this (replay) process under SCHED_FIFO, both passes alike")
     args = ap.parse_args()
+    if args.realtime:
+        realtime_priority()
     p = Protocol()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -189,7 +193,8 @@ def main() -> None:
         n = int(args.seconds * 500)
         if len(full.samples) < n:
             raise SystemExit(f"test subject has {len(full.samples)} samples, need {n}")
-        result: dict[str, Any] = {"machine_load_1min": Path("/proc/loadavg").read_text().split()[0]}
+        result: dict[str, Any] = {"machine_load_1min": Path("/proc/loadavg").read_text().split()[0],
+                                  "realtime": args.realtime}
         result["slcan_500hz"] = throughput(head(full, n), p, work)
         print(json.dumps(result["slcan_500hz"], indent=1), flush=True)
         short = head(full, int(args.speed_seconds * 500))

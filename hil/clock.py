@@ -1,9 +1,9 @@
 """Injected clocks for paced sending (STYLE rule 11: nothing sleeps directly).
 
 :class:`MonotonicClock` waits for an absolute time: ``time.sleep`` until
-``spin_ns`` before it, then spins on ``perf_counter_ns`` (a plain sleep on a
-busy 2-core Linux box overshoots by 50–1000 µs); the spin yields the GIL on
-every turn. :class:`ManualClock` is the
+``spin_ns`` before it, then optionally spins on ``perf_counter_ns``.
+:func:`realtime_priority` puts the process in ``SCHED_FIFO``, which on a
+loaded machine cuts the wake-up latency by two orders of magnitude. :class:`ManualClock` is the
 test clock: time moves only when the code waits or a test advances it.
 """
 
@@ -22,10 +22,14 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """The wall clock: sleep, then spin for the last ``spin_ns``."""
+    """The wall clock: sleep, then spin for the last ``spin_ns`` (default: no spin — on
+    this shared 2-core machine spinning measured worse than sleeping, bench/RESULTS.md).
+    On Linux the process's timer slack is set to 1 ns (``prctl(PR_SET_TIMERSLACK)``;
+    default 50 µs), so a sleep ends when asked."""
 
-    def __init__(self, spin_ns: int = 400_000) -> None:
+    def __init__(self, spin_ns: int = 0) -> None:
         self.spin_ns = spin_ns
+        _tight_timer_slack()
 
     def now_ns(self) -> int:
         return time.perf_counter_ns()
@@ -35,7 +39,32 @@ class MonotonicClock:
         if left > self.spin_ns:
             time.sleep((left - self.spin_ns) / 1e9)
         while time.perf_counter_ns() < t_ns:
-            time.sleep(0)  # yields the GIL: a receiving thread must not stall the sender
+            pass
+
+
+def _tight_timer_slack() -> None:
+    import ctypes
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK, 1 ns
+        except (OSError, AttributeError):
+            pass  # no prctl: keep the default slack
+
+
+def realtime_priority(priority: int = 10) -> None:
+    """Run this process under ``SCHED_FIFO`` at ``priority`` (Linux; root or
+    CAP_SYS_NICE). Raises :class:`ConfigError` when not allowed."""
+    import os
+
+    from pluto.runtime.errors import ConfigError
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, PermissionError, OSError) as exc:
+        raise ConfigError(f"--realtime: cannot switch to SCHED_FIFO ({exc}); needs Linux and "
+                          "root or CAP_SYS_NICE") from None
 
 
 class ManualClock:

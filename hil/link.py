@@ -30,8 +30,8 @@ class LinkSettings:
     channel: str | None
     bitrate: int = 500_000
     baudrate: int | None = None          # uart only (default 1 Mbaud)
-    send_timeout_s: float = 0.05
-    max_send_errors: int = 50            # consecutive failed sends before LinkError
+    send_timeout_s: float = 0.2
+    max_send_errors: int = 10            # consecutive failed sends before LinkError
 
     def __post_init__(self) -> None:
         known = interfaces()

@@ -21,8 +21,8 @@ from pluto.runtime.errors import LinkError
 class SerialLink(Link):
     """COBS + CRC-16 frames on a serial port."""
 
-    def __init__(self, channel: str, baudrate: int, send_timeout_s: float = 0.05,
-                 max_send_errors: int = 50) -> None:
+    def __init__(self, channel: str, baudrate: int, send_timeout_s: float = 0.2,
+                 max_send_errors: int = 10) -> None:
         super().__init__()
         import serial
 

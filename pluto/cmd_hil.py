@@ -48,6 +48,8 @@ def add(sub: Any) -> None:
     p.add_argument("--drain", type=float, default=2.0,
                    help="seconds to wait for the device's answers after the last frame")
     p.add_argument("--json", type=Path, default=None, help="write the accounting here")
+    p.add_argument("--realtime", action="store_true",
+                   help="run under SCHED_FIFO (Linux, root/CAP_SYS_NICE): tighter timing")
     p.set_defaults(func=cmd_replay)
 
     p = hs.add_parser("device", help="emulate the headset: firmware on the frames received")
@@ -103,6 +105,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from pluto.hil import session
 
     link = _settings(args)
+    if args.realtime:
+        from pluto.hil.clock import realtime_priority
+
+        realtime_priority()
     report = session.run_replay(
         args.recording, link, _protocol(args), speed=args.speed, loop=args.loop,
         max_load=args.max_load, late_us=args.late_us, drain_s=args.drain,
