@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from pluto.evaluation import detectors, figures, metrics, navigation, paper
 from pluto.evaluation.artifacts import Artifacts, find_artifacts
+from pluto.evaluation.device_path import DevicePath, device_path
 from pluto.evaluation.report import Check, DetectorResult, Results, write
 from pluto.recordings import atomic, dataset
 from pluto.runtime import timebase
@@ -132,29 +133,17 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
             Check(f"{pluto.name}: accuracy ≥ {acc}", f"{c.accuracy:.3f}", c.accuracy >= acc)
         )
         checks.append(Check(f"{pluto.name}: F1 ≥ {f1}", f"{c.f1:.3f}", c.f1 >= f1))
-        tcn = by.get("TCN (ORT)")
+        rivals = [("Otsu", by["Otsu"], paper.FP_INTERVAL_VS_OTSU)]
+        if "TCN (ORT)" in by:
+            rivals.append(("TCN", by["TCN (ORT)"], paper.FP_INTERVAL_VS_TCN))
         for kind in ("starts", "stops"):
             p = getattr(pluto.temporal, kind)
-            o = getattr(by["Otsu"].temporal, kind)
             pv = p.fp_interval_mean_s or p.fp_interval_lower_bound_s
-            ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
-            checks.append(
-                Check(
-                    f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_OTSU:g} × Otsu's",
-                    f"{pv:.2f} vs {ov:.2f} s",
-                    pv >= paper.FP_INTERVAL_VS_OTSU * ov,
-                )
-            )
-            if tcn is not None:
-                q = getattr(tcn.temporal, kind)
-                tv = q.fp_interval_mean_s or q.fp_interval_lower_bound_s
-                checks.append(
-                    Check(
-                        f"{kind}: Pluto FP interval ≥ {paper.FP_INTERVAL_VS_TCN:g} × TCN's",
-                        f"{pv:.2f} vs {tv:.2f} s",
-                        pv >= paper.FP_INTERVAL_VS_TCN * tv,
-                    )
-                )
+            for rival, res_, factor in rivals:
+                o = getattr(res_.temporal, kind)
+                ov = o.fp_interval_mean_s or o.fp_interval_lower_bound_s
+                checks.append(Check(f"{kind}: Pluto FP interval ≥ {factor:g} × {rival}'s",
+                                    f"{pv:.2f} vs {ov:.2f} s", pv >= factor * ov))
     if "Pluto, STF" in rows and "KF, STF" in rows:
         a, b = rows["Pluto, STF"].mean_pct, rows["KF, STF"].mean_pct
         checks.append(
@@ -206,12 +195,27 @@ def _pool_drift(rows_per_subject: list[list[navigation.DriftRow]]) -> list[navig
     return out
 
 
+def _device_path(raw: dataset.RawSubject, md: dataset.MdSubject, art: Artifacts
+                 ) -> DevicePath:
+    """The firmware's view (:mod:`pluto.evaluation.device_path`) with Pluto when the payload
+    and the logit LSTM were exported together, else the int8 TCN, else Otsu."""
+    folder = art.payload
+    if folder is not None and (folder / "logit_lstm_step.onnx").is_file():
+        detector = "pluto"
+    elif folder is not None:
+        detector = "int8"
+    else:
+        detector = "otsu"
+    return device_path(raw, md, detector, folder)
+
+
 def _evaluate_into(
     out: Path,
     data_root: Path,
     artifacts: Path | None,
     stf: navigation.StfSettings,
     real_data: Path | None,
+    device: bool = True,
 ) -> Results:
     subjects = test_subjects(Path(data_root))
     art = find_artifacts(artifacts)
@@ -243,8 +247,25 @@ def _evaluate_into(
         if pluto_key is not None:
             stills["Pluto"] = labels[pluto_key][0] == 0
         stills["Oracle"] = md.motion == 0
+        accels = {}
+        dp = None
+        if device:
+            try:
+                dp = _device_path(raw, md, art)
+            except PlutoError as exc:
+                notes.append(f"{name}: no device-path rows ({exc}).")
+            if dp is not None:
+                stills["KF device path"] = None
+                stills[f"{dp.detector.capitalize()} device path"] = dp.still
+                accels = {"KF device path": dp.accel_m_s2,
+                          f"{dp.detector.capitalize()} device path": dp.accel_m_s2}
+                notes.append(
+                    f"{name}, device path: the firmware on the raw recording from power-on "
+                    f"(its calibration, orientation, preprocessing; detector `{dp.detector}` "
+                    "with its one-period hand-off), world frame aligned to the mocap frame by "
+                    f"one fixed rotation (median residual {dp.frame_spread_deg:.2f}°).")
         truth = navigation.ground_truth(raw, md)
-        segs, drift, tracks = navigation.experiment(md, truth, stills, stf)
+        segs, drift, tracks = navigation.experiment(md, truth, stills, stf, accels)
         drift_parts.append(drift)
         if nav_subject is None:
             nav_subject = (md, name, segs, tracks, labels)
