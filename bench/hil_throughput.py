@@ -9,12 +9,16 @@ detector ``otsu``) each run in their own process, as a user would run them;
 the replay runs here. The virtual bus is in-process only, so its device runs
 in a thread of this process.
 
-Pass 1 is our replay (absolute schedule, sleep then spin); pass 2 sends the same
-frames through ``can.MessageSync`` (absolute schedule, plain ``time.sleep``) on
-the same link, with the same receiving thread. Both passes are accounted by the
-device emulator. "Sustained" speed: the device received every frame (nothing
-lost, no failed send, its end frame came back) and the replay's p99 send-time
-error stayed under 1 ms.
+Pass 1 is our replay (absolute schedule, injected clock: sleep with 1 ns timer
+slack, collector paused); pass 2 sends the same frames through
+``can.MessageSync`` (absolute schedule, plain ``time.sleep``) on the same link,
+with a receiving thread as ours has; pass 3 is ours again (an order effect
+shows as a difference between passes 1 and 3). With ``--realtime`` this
+process runs under SCHED_FIFO (priority 10) and the adapter and device
+processes — stand-ins for hardware with its own CPU — under SCHED_FIFO 5.
+All passes are accounted by the device emulator. "Sustained" speed: the device
+received every frame (nothing lost, no failed send, its end frame came back)
+and the replay's p99 send-time error stayed under 1 ms.
 """
 
 from __future__ import annotations
@@ -31,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from pluto.hil.clock import MonotonicClock, realtime_priority
+from pluto.hil.clock import MonotonicClock, realtime_clock, realtime_priority
 from pluto.hil.device import Device
 from pluto.hil.link import Link, LinkSettings, open_link
 from pluto.hil.protocol import Protocol
-from pluto.hil.replay import ReplaySettings, replay
+from pluto.hil.replay import ReplaySettings, percentiles, replay, tick_starts
 from pluto.hil.samples import Stream, head, load_stream
 from pluto.hil.wire import Schedule, end_frame, schedule
 from pluto.recordings.synth.generate import write_dataset
@@ -44,11 +48,27 @@ from pluto.runtime.firmware import Firmware, FirmwareSettings
 
 PLUTO = [sys.executable, "-u", "-m", "pluto.cli"]
 SPEEDS = (1, 2, 4, 8, 16, 32)
+# with --realtime the adapter and device processes, which stand in for hardware with its own
+# CPU (the USB-CAN adapter, the headset MCU), run under SCHED_FIFO too, one priority below
+HELPER_PRIORITY: list[int] = []
+CLOCK: list[Any] = [MonotonicClock()]
+
+
+def _helper_priority(pid: int) -> None:
+    import os
+
+    for prio in HELPER_PRIORITY:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(prio))
 
 
 def _percentiles(e: np.ndarray) -> dict[str, float]:
-    return {f"p{q}": round(float(np.percentile(e, q)), 1) for q in (50, 90, 99, 99.9)} | {
-        "max": round(float(e.max()), 1)}
+    return {k: round(v, 1) for k, v in percentiles(e).items()}
+
+
+def _errors(rep: Any) -> dict[str, Any]:
+    return {"send_error_us": _percentiles(rep.error_us[: rep.sent + rep.failed]),
+            "first_of_tick_us": {k: round(v, 1) for k, v in
+                                 rep.error_percentiles(first_of_tick=True).items()}}
 
 
 class _Relay:
@@ -57,6 +77,7 @@ class _Relay:
     def __init__(self, null_modem: bool) -> None:
         args = [*PLUTO, "hil", "fake-adapter"] + (["--null-modem"] if null_modem else [])
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+        _helper_priority(self.proc.pid)
         self.paths: list[str] = []
         assert self.proc.stdout is not None
         while len(self.paths) < 2:
@@ -76,6 +97,7 @@ def _device_process(iface: str, channel: str, replays: int, json_path: Path) -> 
         [*PLUTO, "hil", "device", "--interface", iface, "--channel", channel, "--detector",
          "otsu", "--replays", str(replays), "--json", str(json_path)],
         stdout=subprocess.PIPE, text=True)
+    _helper_priority(proc.pid)
     assert proc.stdout is not None
     proc.stdout.readline()  # "device emulator on ...; waiting for frames"
     time.sleep(0.3)
@@ -109,20 +131,25 @@ def _message_sync_pass(link: Link, p: Protocol, sched: Schedule) -> dict[str, An
     time.sleep(3.0)
     stop.set()
     th.join(2)
-    return {"send_error_us": _percentiles(err), "late_1ms": int((err > 1000).sum()),
-            "answers": got[0]}
+    return {"send_error_us": _percentiles(err),
+            "first_of_tick_us": _percentiles(err[tick_starts(sched.t_us)]),
+            "late_1ms": int((err > 1000).sum()), "answers": got[0]}
 
 
 def throughput(stream: Stream, p: Protocol, work: Path) -> dict[str, Any]:
     sched = schedule(p, stream)
     relay = _Relay(null_modem=False)
     dev_json = work / "slcan_device.json"
-    dev = _device_process("slcan", relay.paths[1], 2, dev_json)
+    dev = _device_process("slcan", relay.paths[1], 3, dev_json)
+    seqs = [s.seq for s in stream.samples]
     try:
         with open_link(LinkSettings("slcan", relay.paths[0], 1_000_000)) as link:
-            ours = replay(link, p, sched, MonotonicClock(), ReplaySettings(drain_timeout_s=5),
-                          sample_seqs=[s.seq for s in stream.samples])
+            # ours, MessageSync, ours again: an order effect shows as a difference of 1 and 3
+            ours = replay(link, p, sched, CLOCK[0], ReplaySettings(drain_timeout_s=5),
+                          sample_seqs=seqs)
             ms = _message_sync_pass(link, p, sched)
+            again = replay(link, p, sched, CLOCK[0], ReplaySettings(drain_timeout_s=5),
+                           sample_seqs=seqs)
         dev.wait(60)
     finally:
         relay.close()
@@ -130,11 +157,14 @@ def throughput(stream: Stream, p: Protocol, work: Path) -> dict[str, Any]:
     return {
         "frames": len(sched.frames), "samples": sched.samples,
         "seconds": (stream.samples[-1].t_us - stream.samples[0].t_us) / 1e6,
-        "ours": {"send_error_us": ours.error_percentiles(), "late_1ms": ours.late,
+        "ours": _errors(ours) | {"late_1ms": ours.late,
                  "failed": ours.failed, "answered": ours.answered,
                  "latency_us": ours.rx.latency_percentiles(),
                  "device": reports[0]["totals"]},
         "message_sync": ms | {"device": reports[1]["totals"] if len(reports) > 1 else None},
+        "ours_again": _errors(again) | {"late_1ms": again.late,
+                       "failed": again.failed, "answered": again.answered,
+                       "device": reports[2]["totals"] if len(reports) > 2 else None},
     }
 
 
@@ -150,7 +180,7 @@ def _sustained(link: str, stream: Stream, p: Protocol, speed: float, work: Path)
                                                              "idle_timeout_s": 10})
             th.start()
             time.sleep(0.1)
-            rep = replay(hl, p, sched, MonotonicClock(), settings, sample_seqs=seqs)
+            rep = replay(hl, p, sched, CLOCK[0], settings, sample_seqs=seqs)
             th.join(60)
         totals = device.reports[0].totals() if device.reports else None
     else:
@@ -160,7 +190,7 @@ def _sustained(link: str, stream: Stream, p: Protocol, speed: float, work: Path)
         dev = _device_process(iface, relay.paths[1], 1, js)
         try:
             with open_link(LinkSettings(iface, relay.paths[0], 1_000_000, 2_000_000)) as hl:
-                rep = replay(hl, p, sched, MonotonicClock(), settings, sample_seqs=seqs)
+                rep = replay(hl, p, sched, CLOCK[0], settings, sample_seqs=seqs)
             dev.wait(60)
         except subprocess.TimeoutExpired:
             dev.kill()
@@ -170,7 +200,7 @@ def _sustained(link: str, stream: Stream, p: Protocol, speed: float, work: Path)
     e = rep.error_percentiles()
     ok = (totals is not None and totals["lost"] == 0 and totals["corrupted"] == 0
           and rep.failed == 0 and rep.answered and e["p99"] < 1000)
-    return {"speed": speed, "ok": ok, "send_error_us": e, "device": totals,
+    return {"speed": speed, "ok": ok, **_errors(rep), "device": totals,
             "failed": rep.failed, "answered": rep.answered}
 
 
@@ -184,6 +214,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.realtime:
         realtime_priority()
+        HELPER_PRIORITY.append(5)
+        CLOCK[0] = realtime_clock()
     p = Protocol()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)

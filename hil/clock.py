@@ -3,7 +3,8 @@
 :class:`MonotonicClock` waits for an absolute time: ``time.sleep`` until
 ``spin_ns`` before it, then optionally spins on ``perf_counter_ns``.
 :func:`realtime_priority` puts the process in ``SCHED_FIFO``, which on a
-loaded machine cuts the wake-up latency by two orders of magnitude. :class:`ManualClock` is the
+loaded machine cuts the wake-up latency's p99 from milliseconds to tens of µs
+(bench/hil_sleep_precision.py). :class:`ManualClock` is the
 test clock: time moves only when the code waits or a test advances it.
 """
 
@@ -22,13 +23,15 @@ class Clock(Protocol):
 
 
 class MonotonicClock:
-    """The wall clock: sleep, then spin for the last ``spin_ns`` (default: no spin — on
-    this shared 2-core machine spinning measured worse than sleeping, bench/RESULTS.md).
-    On Linux the process's timer slack is set to 1 ns (``prctl(PR_SET_TIMERSLACK)``;
-    default 50 µs), so a sleep ends when asked."""
+    """The wall clock: sleep, then spin for the last ``spin_ns``, yielding on every turn
+    with ``yield_in_spin``. Default: no spin (under normal scheduling on a loaded machine
+    every variant measured alike, bench/RESULTS.md); :func:`realtime_clock` settings are
+    the best measured under SCHED_FIFO. On Linux the process's timer slack is set to
+    1 ns (``prctl(PR_SET_TIMERSLACK)``; default 50 µs), so a sleep ends when asked."""
 
-    def __init__(self, spin_ns: int = 0) -> None:
+    def __init__(self, spin_ns: int = 0, yield_in_spin: bool = False) -> None:
         self.spin_ns = spin_ns
+        self.yield_in_spin = yield_in_spin
         _tight_timer_slack()
 
     def now_ns(self) -> int:
@@ -38,8 +41,12 @@ class MonotonicClock:
         left = t_ns - time.perf_counter_ns()
         if left > self.spin_ns:
             time.sleep((left - self.spin_ns) / 1e9)
-        while time.perf_counter_ns() < t_ns:
-            pass
+        if self.yield_in_spin:
+            while time.perf_counter_ns() < t_ns:
+                time.sleep(0)  # lets this process's other threads (and the GIL) run
+        else:
+            while time.perf_counter_ns() < t_ns:
+                pass
 
 
 def _tight_timer_slack() -> None:
@@ -51,6 +58,14 @@ def _tight_timer_slack() -> None:
             ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK, 1 ns
         except (OSError, AttributeError):
             pass  # no prctl: keep the default slack
+
+
+REALTIME_SPIN_NS = 400_000  # with SCHED_FIFO: sleep, then spin (yielding) the last 400 µs
+
+
+def realtime_clock() -> MonotonicClock:
+    """The clock to pace with under :func:`realtime_priority`."""
+    return MonotonicClock(REALTIME_SPIN_NS, yield_in_spin=True)
 
 
 def realtime_priority(priority: int = 10) -> None:

@@ -14,6 +14,7 @@ answers is reported (:attr:`ReplayReport.answered`), not waited for.
 
 from __future__ import annotations
 
+import gc
 import sys
 import threading
 from collections.abc import Callable
@@ -64,32 +65,52 @@ class ReplayReport:
     answered: bool
     outputs: dict[int, dict[str, Any]] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    tick_start: np.ndarray[Any, np.dtype[np.bool_]] | None = None
 
-    def error_percentiles(self) -> dict[str, float]:
+    def error_percentiles(self, first_of_tick: bool = False) -> dict[str, float]:
+        """Send-time error (µs after the due time) of every frame, or with
+        ``first_of_tick`` of the first frame of each tick (the frames of one sample are
+        due together, so the later ones also wait for the link to take the earlier)."""
         e = self.error_us[: self.sent + self.failed]
-        if not len(e):
-            return {}
-        return {f"p{q}": float(np.percentile(e, q)) for q in (50, 90, 99, 99.9)} | {
-            "max": float(e.max())}
+        if first_of_tick and self.tick_start is not None:
+            e = e[self.tick_start[: len(e)]]
+        return percentiles(e)
 
     def as_dict(self) -> dict[str, Any]:
         return {"frames": self.frames, "sent": self.sent, "failed": self.failed,
                 "late": self.late, "send_error_us": self.error_percentiles(),
+                "send_error_first_of_tick_us": self.error_percentiles(first_of_tick=True),
                 "duration_s": self.duration_s, "answered": self.answered,
                 "device_outputs": self.rx.as_dict(), **self.extra}
 
     def summary(self) -> str:
-        p = self.error_percentiles()
+        p, f = self.error_percentiles(), self.error_percentiles(first_of_tick=True)
         lines = [f"replay: sent {self.sent} of {self.frames} frames in {self.duration_s:.2f} s, "
-                 f"failed {self.failed}, late {self.late}"
-                 + (f"; send-time error µs p50 {p['p50']:.0f}, p90 {p['p90']:.0f}, "
-                    f"p99 {p['p99']:.0f}, p99.9 {p['p99.9']:.0f}, max {p['max']:.0f}" if p else "")]
+                 f"failed {self.failed}, late {self.late}"]
+        if p and f:
+            lines.append(f"  send-time error µs, every frame: p50 {p['p50']:.0f}, p99 "
+                         f"{p['p99']:.0f}, max {p['max']:.0f}; first frame of each tick: p50 "
+                         f"{f['p50']:.0f}, p99 {f['p99']:.0f}, max {f['max']:.0f}")
         lines.append(self.rx.summary())
         if not self.answered:
             lines.append("  NO ANSWER: the device sent no end frame within the drain time "
                          f"({self.rx.received} output frames seen); is `pluto hil device` "
                          "running on the same bus?")
         return "\n".join(lines)
+
+
+def percentiles(e_us: np.ndarray[Any, np.dtype[np.float64]]) -> dict[str, float]:
+    """p50/p90/p99/p99.9/max of an error array (µs); {} when empty."""
+    if not len(e_us):
+        return {}
+    return {f"p{q}": float(np.percentile(e_us, q)) for q in (50, 90, 99, 99.9)} | {
+        "max": float(e_us.max())}
+
+
+def tick_starts(t_us: list[int]) -> np.ndarray[Any, np.dtype[np.bool_]]:
+    """True for each frame due later than the one before it (the first of a tick)."""
+    t = np.asarray(t_us)
+    return np.concatenate([[True], t[1:] != t[:-1]]) if len(t) else np.zeros(0, bool)
 
 
 class _Receiver(threading.Thread):
@@ -177,6 +198,10 @@ def replay(link: Link, protocol: Protocol, sched: Schedule, clock: Clock,
     late_ns = settings.late_us * 1000
     switch = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_S)
+    gc_was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()     # the schedule's objects are never scanned again
+    gc.disable()    # no collector pause in the send loop (it allocates next to nothing)
     start = clock.now_ns() + 2_000_000  # 2 ms to settle before the first frame
     try:
         for i in range(n):
@@ -213,6 +238,9 @@ def replay(link: Link, protocol: Protocol, sched: Schedule, clock: Clock,
                         f"received {rx.acc.received}") from None
     finally:
         sys.setswitchinterval(switch)
+        gc.unfreeze()
+        if gc_was_enabled:
+            gc.enable()
         rx.stop.set()
         rx.join(1.0)
     if rx.error is not None and not rx.acc.ended:
@@ -221,4 +249,5 @@ def replay(link: Link, protocol: Protocol, sched: Schedule, clock: Clock,
     rx.acc.link_errors.update(link.errors)
     return ReplayReport(n, sent, failed, late, error_us, duration, rx.acc, rx.acc.ended,
                         rx.outputs,
-                        {"recording_gaps": sched.recording_gaps, "speed": settings.speed})
+                        {"recording_gaps": sched.recording_gaps, "speed": settings.speed},
+                        tick_starts(sched.t_us))

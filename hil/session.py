@@ -17,7 +17,7 @@ from typing import Any
 
 from pluto.hil import busload, framing
 from pluto.hil.accounting import Accounting, write_json
-from pluto.hil.clock import MonotonicClock
+from pluto.hil.clock import MonotonicClock, realtime_clock, realtime_priority
 from pluto.hil.link import UART, LinkSettings, describe, open_link
 from pluto.hil.protocol import Protocol
 from pluto.hil.recorder import READ_SUFFIXES, RecordReport, log_schedule, record
@@ -92,19 +92,24 @@ def _progress_printer() -> Callable[[int, int, int, int], None]:
 def run_replay(recording: Path, link: LinkSettings, p: Protocol, *, speed: float = 1.0,
                loop: bool = False, max_load: float = busload.DEFAULT_LIMIT, late_us: int = 1000,
                drain_s: float = 2.0, json_path: Path | None = None, out: Out = print,
-               progress: bool = False) -> ReplayOutcome:
-    """``pluto hil replay``: load check, paced replay (again and again with ``loop``)."""
+               progress: bool = False, realtime: bool = False) -> ReplayOutcome:
+    """``pluto hil replay``: load check, paced replay (again and again with ``loop``);
+    ``realtime``: SCHED_FIFO and the clock measured best under it."""
     settings = ReplaySettings(speed, late_us, drain_s)
     sched, seqs, what = source_schedule(recording, p)
     load = link_load(sched, p, link, speed)
     out(f"{what}; replay at {speed:g}× over {describe(link)}")
     out(load.format())
     load.check(max_load)
+    clock = MonotonicClock()
+    if realtime:
+        realtime_priority()
+        clock = realtime_clock()
     outcome = ReplayOutcome([])
     with open_link(link) as lnk:
         try:
             while True:
-                rep = replay(lnk, p, sched, MonotonicClock(), settings, sample_seqs=seqs,
+                rep = replay(lnk, p, sched, clock, settings, sample_seqs=seqs,
                              progress=_progress_printer() if progress else None)
                 if progress:
                     print(file=sys.stderr)

@@ -105,14 +105,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from pluto.hil import session
 
     link = _settings(args)
-    if args.realtime:
-        from pluto.hil.clock import realtime_priority
-
-        realtime_priority()
     report = session.run_replay(
         args.recording, link, _protocol(args), speed=args.speed, loop=args.loop,
         max_load=args.max_load, late_us=args.late_us, drain_s=args.drain,
-        json_path=args.json, out=print, progress=sys.stderr.isatty())
+        json_path=args.json, out=print, progress=sys.stderr.isatty(), realtime=args.realtime)
     return 0 if report.ok else 1
 
 
