@@ -104,6 +104,9 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
     """Quantise ``fp32_model`` (path or bytes) to ``out_path`` calibrated on ``windows``.
 
     ``windows``: ``[N, window_samples, channels]`` float32 training windows (or batches of them).
+    With ``settings.align`` the input range is widened by ``settings.input_headroom``
+    (:func:`~pluto.export.scale_alignment.widen_input_range`, recorded in the
+    result's ``adjustments`` as kind ``"input"``) before the scales are aligned.
     Raises :class:`ModelArtifactError` if the model cannot be quantised to an
     all-integer graph, :class:`ConfigError` for bad windows.
     """
@@ -122,7 +125,7 @@ def quantize_int8(fp32_model: Path | bytes, out_path: Path,
         qdq = onnx.load(str(dst))
     changes: list[dict[str, Any]] = []
     if settings.align and settings.input_headroom is not None:
-        widened = widen_input_range(qdq, settings.input_headroom * reader.abs_max)
+        widened = widen_input_range(qdq, settings.input_headroom)
         changes += [widened] if widened is not None else []
     changes += align_scales(qdq, fp32, settings) if settings.align else []
     onnx.checker.check_model(qdq)

@@ -14,6 +14,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from pluto import cmd_device_c, cmd_hil
+
 
 def add_all(sub: Any) -> None:
     """Register every subcommand on an ``argparse`` subparsers object."""
@@ -104,8 +106,8 @@ def add_all(sub: Any) -> None:
     )
     p.add_argument("--no-real-data", action="store_true", help="skip the real-data section")
     p.set_defaults(func=cmd_demo)
-
-    from pluto import cmd_hil; cmd_hil.add(sub)  # noqa: E702, I001
+    cmd_device_c.add(sub)
+    cmd_hil.add(sub)
 
 
 def _progress() -> bool:
