@@ -3,7 +3,8 @@
 A raw-flavour subject becomes ``ImuSample``s (the firmware's input type) and
 tracker velocity updates ``(arrival_us, velocity | None)``, exactly as
 :mod:`pluto.recordings.device_input` makes them for the simulator and the
-evaluation (no motion capture: no velocities). A recording that
+evaluation (no motion capture: no velocities; no temperature file: NaN, sent
+as "no temperature" on the wire). A recording that
 does not read cleanly (what ``pluto data check`` reports as an error) is
 refused with :class:`RecordingFormatError`.
 """
@@ -92,6 +93,15 @@ def strictly_increasing(samples: Sequence[ImuSample]) -> tuple[list[ImuSample], 
 
 
 def _from_raw(raw: dataset.RawSubject) -> tuple[list[ImuSample], list[Velocity]]:
+    if raw.temperature_c is None:
+        # the wire can say "no temperature" (IMU_TIME.HasTemp = 0): send NaN, not a guess
+        import dataclasses
+
+        import numpy as np
+
+        t0 = raw.accel_m_s2.t_s[:1]
+        raw = dataclasses.replace(raw, temperature_c=dataset.Stream(
+            t0.copy(), t0.copy(), np.full((1, 1), np.nan)))
     samples = device_input.imu_samples(raw)
     velocities = [] if raw.mocap is None else device_input.tracker_velocities(raw)
     return samples, velocities

@@ -8,6 +8,7 @@ accounting so far and then raised as :class:`LinkError`.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -35,9 +36,11 @@ def source_schedule(path: Path, p: Protocol) -> tuple[Schedule, list[int], str]:
     path = Path(path)
     if path.is_dir():
         stream = load_stream(path)
+        no_temp = all(math.isnan(s.temperature_c) for s in stream.samples[:1])
         return (schedule(p, stream), [s.seq for s in stream.samples],
                 f"{stream.name}: {len(stream.samples)} samples at {stream.rate_hz:.1f} Hz, "
-                f"{len(stream.velocities)} tracker updates"
+                + ("no temperature, " if no_temp else "")
+                + f"{len(stream.velocities)} tracker updates"
                 + (f"; {stream.renumbered} colliding sample numbers renumbered"
                    if stream.renumbered else ""))
     if path.suffix.lower() in READ_SUFFIXES or path.is_file():

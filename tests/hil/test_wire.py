@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from pluto.hil import wire
 from pluto.hil.protocol import Protocol
@@ -27,3 +28,19 @@ def test_schedule_reproduces_gaps_jitter_and_quantises_within_half_lsb(
         assert (a.mag_ut is None) == (b.mag_ut is None)
         assert math.isnan(b.temperature_c) or abs(a.temperature_c - b.temperature_c) <= 0.01
     assert sum(s.mag_ut is not None for s in got) == sched.mag_frames > 0
+
+
+def test_a_recording_without_temperature_replays_with_no_temperature_on_the_wire(
+        protocol: Protocol, subject: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from pluto.hil.samples import head, load_stream
+
+    folder = tmp_path / subject.name
+    shutil.copytree(subject, folder)
+    (folder / "temperature.csv").unlink()
+    stream = head(load_stream(folder), 300)
+    assert all(math.isnan(s.temperature_c) for s in stream.samples)
+    got, _ = wire.quantised(protocol, stream)
+    assert len(got) == 300 and all(math.isnan(s.temperature_c) for s in got)
+    assert protocol.clipped["IMU_TIME.Temperature"] == 0  # not sent, so nothing clipped
