@@ -34,9 +34,11 @@ from pluto.runtime.errors import LinkError
 from pluto.runtime.firmware import Firmware, FirmwareTrace
 
 
-def load_firmware(artifacts: Path | None = None, detector: str | None = None) -> Firmware:
+def load_firmware(artifacts: Path | None = None, detector: str | None = None,
+                  rate_hz: int | None = None) -> Firmware:
     """The firmware composition of ``pluto.runtime.firmware`` with its default settings
-    (``detector`` overrides the detector name; ``artifacts`` is an export folder)."""
+    (``detector`` overrides the detector name, ``rate_hz`` the nominal IMU rate — the
+    preprocessing's with it; ``artifacts`` is an export folder). Raises ConfigError."""
     import dataclasses
 
     from pluto.runtime.firmware import DEFAULT_FIRMWARE_SETTINGS
@@ -44,6 +46,9 @@ def load_firmware(artifacts: Path | None = None, detector: str | None = None) ->
     settings = DEFAULT_FIRMWARE_SETTINGS
     if detector is not None:
         settings = dataclasses.replace(settings, detector=detector)
+    if rate_hz is not None:
+        settings = dataclasses.replace(settings, rate_hz=rate_hz, preprocess=dataclasses.replace(
+            settings.preprocess, rate_hz=float(rate_hz)))
     return Firmware(settings, artifacts=artifacts)
 
 

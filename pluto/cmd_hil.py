@@ -56,6 +56,8 @@ def add(sub: Any) -> None:
     _link_args(p)
     p.add_argument("--artifacts", type=Path, default=None, help="folder written by pluto export")
     p.add_argument("--detector", default=None, help="detector name (default: the firmware's)")
+    p.add_argument("--rate-hz", type=int, default=None,
+                   help="nominal IMU rate of the recordings (default 500; 10 Hz must divide it)")
     p.add_argument("--replays", type=int, default=0, help="stop after this many (0: never)")
     p.add_argument("--output-every", type=int, default=0,
                    help="send outputs every N samples (0: at each detector release)")
@@ -118,7 +120,7 @@ def cmd_device(args: argparse.Namespace) -> int:
     ok = session.run_device(
         _settings(args), _protocol(args), artifacts=args.artifacts, detector=args.detector,
         replays=args.replays or None, output_every=args.output_every, json_path=args.json,
-        out=print)
+        out=print, rate_hz=args.rate_hz)
     return 0 if ok else 1
 
 

@@ -63,3 +63,23 @@ def test_closed_loop_equals_offline(protocol: Protocol, stream: Stream, link: st
                                    atol=0.0005 + 1e-9)
         np.testing.assert_allclose(out["velocity_world_m_s"], ref.velocity_world_m_s[i],
                                    atol=0.00005 + 1e-9)
+
+
+def test_a_100_hz_recording_closes_the_loop_too(protocol: Protocol, stream: Stream) -> None:
+    """Every 5th sample of the test subject: a 100 Hz recording (seq renumbered), with the
+    device's firmware set to 100 Hz (``pluto hil device --rate-hz 100``)."""
+    import dataclasses
+
+    from pluto.hil.loop import load_firmware
+    from pluto.hil.samples import Stream as S
+
+    slow = [dataclasses.replace(s, seq=i) for i, s in enumerate(stream.samples[:4000:5])]
+    end = slow[-1].t_us
+    rec = S("100Hz", slow, [v for v in stream.velocities if v[0] <= end], 100.0)
+    ref = offline_trace(load_firmware(None, "otsu", 100), protocol, rec)
+    with link_pair("virtual", "loop-100hz") as (host, dev, _):
+        res = closed_loop(rec, host, dev, load_firmware(None, "otsu", 100), MonotonicClock(),
+                          ReplaySettings(speed=4.0), p=protocol)
+    np.testing.assert_array_equal(np.asarray(res.trace.position_world_m), ref.position_world_m)
+    np.testing.assert_array_equal(np.asarray(res.trace.detector_state), ref.detector_state)
+    assert res.device.totals()["lost"] == 0 and len(res.replay.outputs) == len(slow) // 10
