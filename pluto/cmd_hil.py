@@ -1,0 +1,139 @@
+"""``pluto hil …``: bus load, replay, device emulator, recorder, fake SLCAN adapter.
+
+Each command parses, calls one function of ``pluto.hil``, prints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _link_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--interface", required=True,
+                   help="python-can interface (virtual, slcan, socketcan, udp_multicast, pcan, "
+                   "...) or 'serial' for the framed UART link")
+    p.add_argument("--channel", default=None,
+                   help="channel: virtual bus name, serial port / pty path, can0, group address")
+    p.add_argument("--bitrate", type=int, default=500_000, help="CAN bitrate, bit/s")
+    p.add_argument("--baudrate", type=int, default=None, help="serial: UART baud rate")
+    p.add_argument("--dbc", type=Path, default=None, help="wire protocol (default: hil/pluto.dbc)")
+
+
+def add(sub: Any) -> None:
+    """Register ``pluto hil`` and its subcommands."""
+    hil = sub.add_parser("hil", help="hardware-in-the-loop bridge over CAN or a UART")
+    hs = hil.add_subparsers(dest="hil_command", required=True)
+
+    p = hs.add_parser("busload", help="worst-case CAN bus load of the protocol, per ID")
+    p.add_argument("--bitrate", type=int, default=500_000)
+    p.add_argument("--rate", type=float, default=500.0, help="IMU sample rate, Hz")
+    p.add_argument("--mag-rate", type=float, default=100.0, help="magnetometer rate, Hz")
+    p.add_argument("--tracker-rate", type=float, default=100.0, help="tracker velocity rate, Hz")
+    p.add_argument("--output-rate", type=float, default=10.0, help="device output rate, Hz")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
+    p.add_argument("--max-load", type=float, default=0.7, help="refuse above this fraction")
+    p.set_defaults(func=cmd_busload)
+
+    p = hs.add_parser("replay", help="stream a recording or bus log at its own timing")
+    p.add_argument("recording", type=Path,
+                   help="raw subject folder / dataset root, or a bus log (.asc, .blf, ...)")
+    _link_args(p)
+    p.add_argument("--speed", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    p.add_argument("--loop", action="store_true", help="replay again and again until Ctrl-C")
+    p.add_argument("--max-load", type=float, default=0.7, help="refuse above this bus load")
+    p.add_argument("--late-us", type=int, default=1000, help="a frame later than this is late")
+    p.add_argument("--drain", type=float, default=2.0,
+                   help="seconds to wait for the device's answers after the last frame")
+    p.add_argument("--json", type=Path, default=None, help="write the accounting here")
+    p.add_argument("--realtime", action="store_true",
+                   help="run under SCHED_FIFO (Linux, root/CAP_SYS_NICE): tighter timing")
+    p.set_defaults(func=cmd_replay)
+
+    p = hs.add_parser("device", help="emulate the headset: firmware on the frames received")
+    _link_args(p)
+    p.add_argument("--artifacts", type=Path, default=None, help="folder written by pluto export")
+    p.add_argument("--detector", default=None, help="detector name (default: the firmware's)")
+    p.add_argument("--rate-hz", type=int, default=None,
+                   help="nominal IMU rate of the recordings (default 500; 10 Hz must divide it)")
+    p.add_argument("--replays", type=int, default=0, help="stop after this many (0: never)")
+    p.add_argument("--output-every", type=int, default=0,
+                   help="send outputs every N samples (0: at each detector release)")
+    p.add_argument("--json", type=Path, default=None, help="write the accounting here")
+    p.set_defaults(func=cmd_device)
+
+    p = hs.add_parser("record", help="log the bus to an ASC or BLF file")
+    _link_args(p)
+    p.add_argument("--out", type=Path, required=True, help="FILE.asc or FILE.blf")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: Ctrl-C)")
+    p.add_argument("--until-end", action="store_true", help="stop at the device's end frame")
+    p.set_defaults(func=cmd_record)
+
+    p = hs.add_parser("fake-adapter", help="software SLCAN adapter (or null modem) on ptys")
+    p.add_argument("--ports", type=int, default=2, help="adapters on the emulated bus")
+    p.add_argument("--null-modem", action="store_true",
+                   help="two ptys wired together, for --interface uart")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: Ctrl-C)")
+    p.set_defaults(func=cmd_fake_adapter)
+
+
+def cmd_busload(args: argparse.Namespace) -> int:
+    from pluto.hil import busload
+
+    s = args.speed
+    load = busload.nominal_load(args.rate * s, args.mag_rate * s, args.tracker_rate * s,
+                                args.output_rate * s, args.bitrate)
+    print(load.format())
+    load.check(args.max_load)
+    print(f"ok: below the limit {args.max_load:.0%}")
+    return 0
+
+
+def _settings(args: argparse.Namespace) -> Any:
+    from pluto.hil.link import LinkSettings
+
+    return LinkSettings(args.interface, args.channel, args.bitrate, args.baudrate)
+
+
+def _protocol(args: argparse.Namespace) -> Any:
+    from pluto.hil.protocol import DBC_PATH, Protocol
+
+    return Protocol(args.dbc or DBC_PATH)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    link = _settings(args)
+    report = session.run_replay(
+        args.recording, link, _protocol(args), speed=args.speed, loop=args.loop,
+        max_load=args.max_load, late_us=args.late_us, drain_s=args.drain,
+        json_path=args.json, out=print, progress=sys.stderr.isatty(), realtime=args.realtime)
+    return 0 if report.ok else 1
+
+
+def cmd_device(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    ok = session.run_device(
+        _settings(args), _protocol(args), artifacts=args.artifacts, detector=args.detector,
+        replays=args.replays or None, output_every=args.output_every, json_path=args.json,
+        out=print, rate_hz=args.rate_hz)
+    return 0 if ok else 1
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    rep = session.run_record(_settings(args), _protocol(args), args.out,
+                             duration_s=args.duration, until_end=args.until_end, out=print)
+    return 1 if rep.disconnect else 0
+
+
+def cmd_fake_adapter(args: argparse.Namespace) -> int:
+    from pluto.hil import session
+
+    session.run_fake_adapter(args.ports, args.null_modem, args.duration, out=print)
+    return 0
