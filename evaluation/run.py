@@ -83,10 +83,10 @@ def run_detectors(md: dataset.MdSubject, art: Artifacts) -> dict[str, tuple[NDAr
     """Per-sample labels of every available detector, with how each was run."""
     t = md.inertial.t_s
     accel = md.inertial.values[:, :3].astype(np.float32)
-    rate = timebase.rate_hz(t, f"{md.name}/inertial.csv")
-    stride = max(1, round(EVAL_STRIDE_S * rate))
+    rate_hz = timebase.rate_hz(t, f"{md.name}/inertial.csv")
+    stride = max(1, round(EVAL_STRIDE_S * rate_hz))
     try:
-        dev = timebase.device_stride(rate, DEVICE_HZ)
+        device_stride = timebase.device_stride(rate_hz, DEVICE_HZ)
     except ConfigError as exc:
         raise ConfigError(f"{md.name}: {exc}") from None
     out: dict[str, tuple[NDArray[np.int8], str]] = {
@@ -100,17 +100,17 @@ def run_detectors(md: dataset.MdSubject, art: Artifacts) -> dict[str, tuple[NDAr
         fn, window = detectors.int8_kernel_fn(art.payload)
         out["TCN int8 (kernels)"] = (detectors.run_window_model(fn, window, accel, stride), every)
     if art.logit_lstm_step is not None:
-        tick = f"{DEVICE_HZ:g} Hz (every {dev} samples), held"
+        tick = f"{DEVICE_HZ:g} Hz (every {device_stride} samples), held"
         if "TCN" in art.onnx:
             fn, window = detectors.onnx_window_fn(art.onnx["TCN"])
             out["Pluto fp32 (ORT)"] = (
-                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, dev),
+                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, device_stride),
                 tick,
             )
         if art.payload is not None:
             fn, window = detectors.int8_kernel_fn(art.payload)
             out["Pluto int8 (kernels)"] = (
-                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, dev),
+                detectors.run_pluto(fn, window, art.logit_lstm_step, accel, device_stride),
                 tick,
             )
     return out
@@ -296,12 +296,12 @@ def _evaluate_into(
         from pluto.evaluation.realdata import sanity_rows
 
         models = {k: v for k, v in art.onnx.items() if not k.endswith("int8")}
-        rate = timebase.rate_hz(subjects[0][1].inertial.t_s)
-        r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate,
+        rate_hz = timebase.rate_hz(subjects[0][1].inertial.t_s)
+        r.real_data = sanity_rows(Path(real_data), models, art.logit_lstm_step, rate_hz,
                                   art.payload)
         r.notes.append(
             f"Real-data section: ClassyGlass head IMU ({real_data}; real data, 100 Hz resampled "
-            f"to {rate:.0f} Hz, orientation from the firmware's own filter, no per-sample "
+            f"to {rate_hz:.0f} Hz, orientation from the firmware's own filter, no per-sample "
             "labels): % of time each detector labels motion."
         )
     md, subject, segs, tracks, labels = (nav_subject if nav_subject is not None else
