@@ -14,7 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from pluto import cmd_device_c, cmd_sim, cmd_sweep
+from pluto import cmd_device_c, cmd_hil, cmd_sim, cmd_sweep
 
 
 def add_all(sub: Any) -> None:
@@ -111,6 +111,7 @@ def add_all(sub: Any) -> None:
     p.set_defaults(func=cmd_demo)
     cmd_device_c.add(sub)
     cmd_sweep.add(sub)
+    cmd_hil.add(sub)
     cmd_sim.add(sub)
 
 

@@ -3,10 +3,10 @@
 Stages in data-flow order: synthetic recordings → train Pluto (TCN + logit
 LSTM, short budget) → export (ONNX fp32/int8, MCU payload, C header, model
 report) → firmware simulation on the default and the smallest MCU profile
-(timing table, trace) → [hardware-in-the-loop replay slots in here when it is
-built] → evaluation report. Nothing needs hardware, a network
-or a GPU. Everything goes under ``out`` (replaced on each run). ``out``
-must be new, empty, or a folder an earlier demo wrote (it holds
+(timing table, trace) → hardware-in-the-loop replay of a part of the test
+subject into the device emulator → evaluation report. Nothing needs hardware,
+a network or a GPU. Everything goes under ``out`` (replaced on each run).
+``out`` must be new, empty, or a folder an earlier demo wrote (it holds
 :data:`MARKER`); any other folder is refused unless ``force``.
 
 With ``real_data`` (the CLI passes :data:`DEFAULT_REAL_DATA` when that folder
@@ -51,11 +51,8 @@ DEFAULT_REAL_DATA = Path("../shared/data/classyglass_head_imu")
 # the file that marks a folder as the demo's own, so a rerun may replace what is in it
 MARKER = "pluto_demo.json"
 
-NOT_BUILT = (
-    ("hardware-in-the-loop", "CAN/serial replay into the device emulator (not built yet)"),
-)
 SIM_SECONDS = 60.0  # the firmware simulation runs on the test subject's first minute
-
+HIL_SECONDS = {False: 10.0, True: 5.0}  # recording seconds the HIL stage replays (quick: True)
 
 def _stage(k: int, text: str) -> float:
     print(f"[{k}/6] {text}", flush=True)
@@ -101,6 +98,23 @@ def check_out(out: Path, *, force: bool = False) -> None:
             f"{MARKER}); the demo replaces data/, runs/pluto/, artifacts/pluto/, sim/ and report/ "
             "in it: choose another --out, or pass --force"
         )
+
+
+def _hil_stage(data: Path, artifacts: Path, seconds: float, json_path: Path) -> Path:
+    from pluto.hil.accounting import write_json
+    from pluto.hil.clock import MonotonicClock
+    from pluto.hil.loop import demo_loop
+
+    r = demo_loop(data / "raw" / "test", artifacts, seconds, 1.0, MonotonicClock())
+    for line in (r.loop.replay.summary() + "\n" + r.loop.device.summary()).splitlines():
+        print(f"      {line}")
+    print(f"      closed loop vs offline (run_offline on the wire-quantised samples, "
+          f"{r.samples} samples): "
+          + ("identical detector states and trajectory" if r.identical
+             else f"{r.mismatched_samples} samples DIFFER"))
+    write_json(json_path, {"replay": r.loop.replay.as_dict(), "device": r.loop.device.as_dict(),
+                           "samples": r.samples, "identical_to_offline": r.identical})
+    return json_path
 
 
 def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
@@ -156,8 +170,10 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
 
     written.update(simulate_stage(data, exp.out_dir, out / "sim"))
 
-    for k, (name, what) in enumerate(NOT_BUILT, start=5):
-        print(f"[{k}/6] {name}: {what}")
+    t0 = _stage(5, f"hardware-in-the-loop: the first {HIL_SECONDS[quick]:g} s of the test "
+                "subject replayed at 1× into the device emulator over python-can's virtual bus")
+    written["hil"] = _hil_stage(data, exp.out_dir, HIL_SECONDS[quick], out / "hil.json")
+    print(f"      {written['hil']} in {time.perf_counter() - t0:.0f} s")
 
     real = "" if real_data is None else f"; real-data section from {real_data}"
     t0 = _stage(6, f"evaluation: paper metrics, tracking-failure drift, report + figures{real}")
@@ -176,7 +192,7 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
         c = det.classification
         print(f"  {det.name:22s} accuracy {c.accuracy:.3f}  F1 {c.f1:.3f}")
     for row in rep.drift:
-        print(f"  drift {row.condition:16s} {row.mean_pct:7.2f} % (σ {row.std_pct:.2f})")
+        print(f"  drift {row.condition:26s} {row.mean_pct:7.2f} % (σ {row.std_pct:.2f})")
     for rec in rep.real_data:
         shares = ", ".join(
             f"{k.removesuffix(' motion %')} {v} %" for k, v in rec.items() if k.endswith("motion %")
