@@ -206,7 +206,7 @@ def run(out: Path, *, quick: bool = False, seed: int = 0, progress: bool = True,
         )
     print("\nwritten:")
     for name, path in written.items():
-        print(f"  {name:10s} {path}/")
+        print(f"  {name:10s} {path}{'/' if Path(path).is_dir() else ''}")
     for p in sorted((out / "report").glob("*")):
         print(f"             {p}")
     return written
