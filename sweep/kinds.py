@@ -7,15 +7,13 @@ against the same dataclasses the product runs with: unknown names and values
 of the wrong type are refused here, values out of range by the dataclass
 itself. Kinds are found by name (:func:`kind`), imported lazily:
 ``detector`` (:mod:`~pluto.sweep.detector_trials`), ``train``
-(:mod:`~pluto.sweep.train_trials`); ``sim`` is refused until
-``pluto.firmware_sim`` exists.
+(:mod:`~pluto.sweep.train_trials`), ``sim`` (:mod:`~pluto.sweep.sim_trials`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
-import importlib.util
 import types
 import typing
 from abc import ABC, abstractmethod
@@ -30,8 +28,9 @@ Metrics = dict[str, float | None]
 _KINDS = {
     "detector": "pluto.sweep.detector_trials:DetectorKind",
     "train": "pluto.sweep.train_trials:TrainKind",
+    "sim": "pluto.sweep.sim_trials:SimKind",
 }
-KIND_NAMES = (*_KINDS, "sim")
+KIND_NAMES = tuple(_KINDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,13 +156,6 @@ def _plain(obj: Any) -> Any:
 
 def kind(name: str) -> TrialKind:
     """The kind called ``name``; raises :class:`ConfigError` for an unknown or unavailable one."""
-    if name == "sim":
-        if importlib.util.find_spec("pluto.firmware_sim") is None:
-            raise ConfigError("kind 'sim': not available until firmware_sim/ exists "
-                              "(pluto.firmware_sim is not installed); expected 'detector' or "
-                              "'train'")
-        raise ConfigError("kind 'sim': pluto.firmware_sim is installed but the sweep has no "
-                          "simulation trial yet; expected 'detector' or 'train'")
     if name not in _KINDS:
         raise ConfigError(f"kind={name!r}: expected one of {', '.join(KIND_NAMES)}")
     module, cls = _KINDS[name].split(":")

@@ -87,9 +87,6 @@ def test_bad_specs_are_refused_naming_the_field(tmp_path: Path, small_set: Path,
 def test_missing_data_and_kinds(tmp_path: Path, small_set: Path) -> None:
     with pytest.raises(ConfigError, match=r"folder .*nowhere not found"):
         spec.load(write_spec(tmp_path, tmp_path / "nowhere", HEAD + '[grid]\n"otsu.bins" = [8]'))
-    with pytest.raises(ConfigError, match="firmware_sim is installed but the sweep has no "
-                                          "simulation trial yet"):
-        spec.load(write_spec(tmp_path, small_set, 'kind = "sim"\n'))
     with pytest.raises(ConfigError, match="kind='nope': expected one of detector, train, sim"):
         spec.load(write_spec(tmp_path, small_set, 'kind = "nope"\n'))
     with pytest.raises(ConfigError, match="sweep spec not found"):
