@@ -6,12 +6,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pluto import firmware_sim
 from pluto.cli import main
+from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ConfigError, ModelArtifactError
 from pluto.sweep import engine, kinds, spec, table
+from tests.runtime.conftest import tiny_payload
 from tests.sweep.conftest import write_spec
 
 SECONDS = 10.0
@@ -103,3 +106,33 @@ def test_unknown_recording_is_a_failed_trial(tmp_path: Path, small_set: Path) ->
     (row,) = r.table.rows.values()
     assert row.status == "failed" and "trial.recording='subject_99' not in raw/test/" in row.error
     assert "subject_02" in row.error
+
+
+def _int8_bundle(out: Path) -> Path:
+    """A real int8 export folder (random weights, 100-sample window) that load_bundle accepts."""
+    out.mkdir()
+    payload = tiny_payload(np.random.default_rng(5), t=100)
+    (out / "detector_int8.bin").write_bytes(pf.encode_payload(payload))
+    tin, tout = payload.tensors[payload.input_tensor], payload.tensors[payload.output_tensor]
+    manifest = {"format": pf.MANIFEST_FORMAT, "payload": "payload",
+                "artifacts": {"payload": pf.artifact_entry(out / "detector_int8.bin")},
+                "input": {"quantization": {"scale": tin.scale, "zero_point": tin.zero_point}},
+                "output": {"quantization": {"scale": tout.scale,
+                                            "zero_point": tout.zero_point}},
+                "layers": [{"name": la.name} for la in payload.layers]}
+    (out / pf.MANIFEST).write_text(json.dumps(manifest))
+    pf.load_bundle(out)
+    return out
+
+
+def test_artifacts_option_runs_the_int8_detector_task(tmp_path: Path, small_set: Path) -> None:
+    art = _int8_bundle(tmp_path / "export")
+    body = f'artifacts = "{art}"\n[fixed]\n"trial.seconds" = 3.0\n' \
+           '[grid]\n"trial.profile" = ["cortex-m7-480"]\n'
+    s = spec.load(write_spec(tmp_path, small_set, HEAD + body))
+    r = engine.run_sweep(s, tmp_path / "out", workers=1)
+    (row,) = r.table.rows.values()
+    assert row.status == "ok", row.error
+    assert row.metrics["detector_worst_us"] is not None and row.metrics["detector_util_pct"] > 0
+    settings = json.loads((tmp_path / "out" / "best" / "settings.json").read_text())
+    assert settings["firmware"]["detector"] == "int8"
