@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,3 +50,24 @@ def make_random_conv() -> Callable[..., Conv1D]:
 def make_tiny_payload() -> Callable[..., Payload]:
     """:func:`tiny_payload`: conv → conv → add(skip) → take_last → dense, ``(rng, t=16)``."""
     return tiny_payload
+
+
+def write_tiny_bundle(out: Path, seed: int = 5, t: int = 100) -> Path:
+    """An artefact folder ``load_bundle`` accepts: :func:`tiny_payload` (a ``t``-sample window
+    network with random weights; seed 5 gives both classes) and a manifest listing it."""
+    from pluto.runtime import payload_format as pf
+
+    out.mkdir(parents=True, exist_ok=True)
+    payload = tiny_payload(np.random.default_rng(seed), t=t)
+    (out / "detector_int8.bin").write_bytes(pf.encode_payload(payload))
+    tin, tout = payload.tensors[payload.input_tensor], payload.tensors[payload.output_tensor]
+    manifest = {"format": pf.MANIFEST_FORMAT, "payload": "payload",
+                "artifacts": {"payload": pf.artifact_entry(out / "detector_int8.bin")},
+                "input": {"quantization": {"scale": tin.scale, "zero_point": tin.zero_point}},
+                "output": {"quantization": {"scale": tout.scale,
+                                            "zero_point": tout.zero_point}},
+                "layers": [{"name": la.name} for la in payload.layers]}
+    (out / pf.MANIFEST).write_text(json.dumps(manifest))
+    pf.load_bundle(out)
+    return out
+

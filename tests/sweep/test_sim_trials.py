@@ -6,15 +6,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from pluto import firmware_sim
 from pluto.cli import main
-from pluto.runtime import payload_format as pf
 from pluto.runtime.errors import ConfigError, ModelArtifactError
 from pluto.sweep import engine, kinds, spec, table
-from tests.runtime.conftest import tiny_payload
+from tests.runtime.conftest import write_tiny_bundle
 from tests.sweep.conftest import write_spec
 
 SECONDS = 10.0
@@ -110,19 +108,7 @@ def test_unknown_recording_is_a_failed_trial(tmp_path: Path, small_set: Path) ->
 
 def _int8_bundle(out: Path) -> Path:
     """A real int8 export folder (random weights, 100-sample window) that load_bundle accepts."""
-    out.mkdir()
-    payload = tiny_payload(np.random.default_rng(5), t=100)
-    (out / "detector_int8.bin").write_bytes(pf.encode_payload(payload))
-    tin, tout = payload.tensors[payload.input_tensor], payload.tensors[payload.output_tensor]
-    manifest = {"format": pf.MANIFEST_FORMAT, "payload": "payload",
-                "artifacts": {"payload": pf.artifact_entry(out / "detector_int8.bin")},
-                "input": {"quantization": {"scale": tin.scale, "zero_point": tin.zero_point}},
-                "output": {"quantization": {"scale": tout.scale,
-                                            "zero_point": tout.zero_point}},
-                "layers": [{"name": la.name} for la in payload.layers]}
-    (out / pf.MANIFEST).write_text(json.dumps(manifest))
-    pf.load_bundle(out)
-    return out
+    return write_tiny_bundle(out)
 
 
 def test_artifacts_option_runs_the_int8_detector_task(tmp_path: Path, small_set: Path) -> None:
