@@ -52,7 +52,7 @@ class Device:
         self.link, self.p, self.fw = link, p, firmware
         if output_every <= 0 and not firmware.window_samples:
             # a per-sample detector releases no windows: answer at the device cadence
-            output_every = firmware.settings.stride
+            output_every = firmware.stride
         self.output_every = output_every
         self.to_sample = to_sample or (lambda s: s)
         self.on_report = on_report
@@ -125,19 +125,17 @@ class Device:
                 self.acc.late += 1   # arrived after the sample it was meant for
             fw.push_velocity(s.t_us, v)
             self.tracking = v is not None
-        released = fw.filter_step(self.to_sample(s))
+        released, verdict, table = fw.step(self.to_sample(s))
         t = self.trace
         t.seq.append(s.seq)
         t.t_us.append(s.t_us)
         t.detector_state.append(int(fw.detector_state))
         t.position_world_m.append(fw.position_world_m)
         t.velocity_world_m_s.append(fw.velocity_world_m_s)
-        if released:
-            t.verdicts.append((s.seq, fw.detector_step()))
-        if fw.calibration_pending:
-            table = fw.calibration_step()
-            if table is not None:
-                t.table_writes.append((s.seq, table))
+        if verdict is not None:
+            t.verdicts.append((s.seq, verdict))
+        if table is not None:
+            t.table_writes.append((s.seq, table))
         self._processed += 1
         if (released if self.output_every <= 0 else self._processed % self.output_every == 0):
             self._send_outputs(s.seq)

@@ -149,8 +149,8 @@ class Firmware:
         self.window_samples = int(getattr(self.detector, "window_samples", 0))
         if self._window_kind and self.window_samples < 1:
             raise ConfigError(f"detector window_samples={self.window_samples}: expected >= 1")
+        self.stride = settings.stride  # samples between detector releases
         self._given_ahrs = ahrs
-        self.ahrs = ahrs if ahrs is not None else Ahrs(settings.ahrs)
         self.preprocessor = Preprocessor(settings.preprocess)
         self.navigation = NavigationFilter(settings.kalman)
         self._ring = np.zeros((max(self.window_samples, 1), 3), np.float32)
@@ -159,8 +159,8 @@ class Firmware:
 
     def reset(self) -> None:
         """Power-on state (a given ``ahrs`` is kept, with its table, but not re-created)."""
-        if self._given_ahrs is None:
-            self.ahrs = Ahrs(self.settings.ahrs)
+        given = self._given_ahrs
+        self.ahrs = given if given is not None else Ahrs(self.settings.ahrs)
         self.preprocessor.reset()
         self.navigation.reset()
         self.detector.reset()
@@ -207,7 +207,7 @@ class Firmware:
             row = self._count % w
             self._ring[row, 0], self._ring[row, 1], self._ring[row, 2] = a0, a1, a2
             self._count += 1
-            if self._count >= w and (self._count - w) % self.settings.stride == 0:
+            if self._count >= w and (self._count - w) % self.stride == 0:
                 if self._pending_verdict is not None:
                     self.detector_state = self._pending_verdict
                     self._pending_verdict = None
@@ -261,6 +261,16 @@ class Firmware:
             self.jobs["mag_fits"] += 1
             mon.fit_now()
         return image
+
+    # --- all bodies, in the reference order -------------------------------------------------
+    def step(self, s: ImuSample) -> tuple[bool, int | None, bytes | None]:
+        """One sample with no timing, as :func:`run_offline` and the HIL device run it: the
+        filter step, the detector job at once if released, the calibration job if pending.
+        Returns ``(released, verdict or None, new table image or None)``."""
+        released = self.filter_step(s)
+        verdict = self.detector_step() if released else None
+        image = self.calibration_step() if self.calibration_pending else None
+        return released, verdict, image
 
     # --- outputs ----------------------------------------------------------------------------
     @property
@@ -342,12 +352,10 @@ def run_offline(fw: Firmware, samples: Sequence[ImuSample],
         while vi < nv and velocities[vi][0] <= s.t_us:
             fw.push_velocity(*velocities[vi])
             vi += 1
-        released = fw.filter_step(s)
-        rec.sample(fw, s)
-        if released:
-            rec.verdicts.append((s.seq, fw.detector_step()))
-        if fw.calibration_pending:
-            image = fw.calibration_step()
-            if image is not None:
-                rec.table_writes.append((s.seq, image))
+        _, verdict, image = fw.step(s)
+        rec.sample(fw, s)  # neither job changes the per-sample outputs
+        if verdict is not None:
+            rec.verdicts.append((s.seq, verdict))
+        if image is not None:
+            rec.table_writes.append((s.seq, image))
     return rec.finish(fw)
