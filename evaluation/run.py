@@ -116,6 +116,14 @@ def run_detectors(md: dataset.MdSubject, art: Artifacts) -> dict[str, tuple[NDAr
     return out
 
 
+PLUTO_ROWS = ("Pluto int8 (kernels)", "Pluto fp32 (ORT)")  # the row Pluto is judged by, first
+
+
+def _pluto_key(names: Any) -> str | None:
+    """The first of :data:`PLUTO_ROWS` among ``names``, or None."""
+    return next((k for k in PLUTO_ROWS if k in names), None)
+
+
 def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list[Check]:
     """The issue's acceptance comparisons, measured."""
     by = {d.name: d for d in res}
@@ -124,7 +132,8 @@ def _checks(res: list[DetectorResult], drift: list[navigation.DriftRow]) -> list
     otsu = by["Otsu"].classification.accuracy
     lo, hi = paper.OTSU_ACCURACY_RANGE
     checks.append(Check(f"Otsu accuracy within {lo}–{hi}", f"{otsu:.3f}", lo <= otsu <= hi))
-    pluto = next((by[k] for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in by), None)
+    key = _pluto_key(by)
+    pluto = by[key] if key is not None else None
     if pluto is not None:
         c = pluto.classification
         acc, _, _, f1 = paper.CLASSIFICATION["Pluto"]
@@ -214,7 +223,6 @@ def _evaluate_into(
     artifacts: Path | None,
     stf: navigation.StfSettings,
     real_data: Path | None,
-    device: bool = True,
 ) -> Results:
     subjects = test_subjects(Path(data_root))
     art = find_artifacts(artifacts)
@@ -224,6 +232,7 @@ def _evaluate_into(
     truth_parts: list[NDArray[np.int8]] = []
     drift_parts: list[list[navigation.DriftRow]] = []
     nav_subject = None
+    first_labels: dict[str, tuple[NDArray[np.int8], str]] | None = None
     notes: list[str] = []
     for raw, md, name in subjects:
         labels = run_detectors(md, art)
@@ -237,8 +246,9 @@ def _evaluate_into(
             per_subject.append({"subject": name, "detector": det,
                                 "accuracy": dr.classification.accuracy,
                                 "f1": dr.classification.f1})
-        pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)")
-                          if k in labels), None)
+        pluto_key = _pluto_key(labels)
+        if first_labels is None:
+            first_labels = labels
         if raw is None or raw.mocap is None:
             notes.append(f"{name}: no raw flavour with optitrack_gt.csv, so no navigation rows.")
             continue
@@ -248,37 +258,34 @@ def _evaluate_into(
         stills["Oracle"] = md.motion == 0
         accels = {}
         dp = None
-        if device:
-            try:
-                dp = _device_path(raw, md, art)
-            except PlutoError as exc:
-                notes.append(f"{name}: no device-path rows ({exc}).")
-            if dp is not None:
-                stills["KF device path"] = None
-                stills[f"{dp.detector.capitalize()} device path"] = dp.still
-                accels = {"KF device path": dp.accel_m_s2,
-                          f"{dp.detector.capitalize()} device path": dp.accel_m_s2}
-                notes.append(
-                    f"{name}, device path: the firmware on the raw recording from power-on "
-                    f"(its calibration, orientation, preprocessing; detector `{dp.detector}` "
-                    "with its one-period hand-off), world frame aligned to the mocap frame by "
-                    f"one fixed rotation (median residual {dp.frame_spread_deg:.2f}°).")
+        try:
+            dp = _device_path(raw, md, art)
+        except PlutoError as exc:
+            notes.append(f"{name}: no device-path rows ({exc}).")
+        if dp is not None:
+            stills["KF device path"] = None
+            stills[f"{dp.detector.capitalize()} device path"] = dp.still
+            accels = {"KF device path": dp.accel_m_s2,
+                      f"{dp.detector.capitalize()} device path": dp.accel_m_s2}
+            notes.append(
+                f"{name}, device path: the firmware on the raw recording from power-on "
+                f"(its calibration, orientation, preprocessing; detector `{dp.detector}` "
+                "with its one-period hand-off), world frame aligned to the mocap frame by "
+                f"one fixed rotation (median residual {dp.frame_spread_deg:.2f}°).")
         truth = navigation.ground_truth(raw, md)
         segs, drift, tracks = navigation.experiment(md, truth, stills, stf, accels)
         drift_parts.append(drift)
         if nav_subject is None:
             nav_subject = (md, name, segs, tracks, labels)
     res = []
+    truth_all = np.concatenate(truth_parts)
     for det, parts in results.items():
         y = np.concatenate(all_labels[det])
-        truth_all = np.concatenate(truth_parts)
         temporal = metrics.pool_temporal([d.temporal for d, _ in parts], [s for _, s in parts])
         res.append(DetectorResult(det, metrics.classification(truth_all, y), temporal,
                                   parts[0][0].cadence))
     drift = _pool_drift(drift_parts)
-    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in results),
-                     None)
-    if not pluto_key:
+    if not _pluto_key(results):
         notes.append("No Pluto artefacts found: the navigation rows use the plain KF and the "
                      "ground-truth oracle only.")
     missing = {"CNN", "LSTM", "TCN"} - set(art.onnx)
@@ -304,12 +311,11 @@ def _evaluate_into(
             f"to {rate_hz:.0f} Hz, orientation from the firmware's own filter, no per-sample "
             "labels): % of time each detector labels motion."
         )
+    assert first_labels is not None  # test_subjects() returns at least one
     md, subject, segs, tracks, labels = (nav_subject if nav_subject is not None else
-                                         (subjects[0][1], subjects[0][2], [], {},
-                                          run_detectors(subjects[0][1], art)))
+                                         (subjects[0][1], subjects[0][2], [], {}, first_labels))
     t = md.inertial.t_s
-    pluto_key = next((k for k in ("Pluto int8 (kernels)", "Pluto fp32 (ORT)") if k in labels),
-                     None)
+    pluto_key = _pluto_key(labels)
     src = r.data_source.split(" (")[0]
     w0 = float(t[0]) + 0.25 * float(t[-1] - t[0])
     preds = {k: labels[k][0] for k in ("Otsu", pluto_key) if k}
