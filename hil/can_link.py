@@ -40,7 +40,6 @@ class CanLink(Link):
         except (can.CanError, OSError, ValueError, ImportError) as exc:
             raise LinkError(f"{self._where}: cannot open ({_one_line(exc)})") from None
         self._guard = SendGuard(self, settings.max_send_errors, self._where)
-        self._closed = False
 
     def send(self, frame: Frame) -> bool:
         msg = self._can.Message(arbitration_id=frame.arbitration_id, data=frame.data,
@@ -65,13 +64,11 @@ class CanLink(Link):
         self.received += 1
         return Frame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.timestamp)
 
-    def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            try:
-                self.bus.shutdown()
-            except (self._can.CanError, OSError):
-                pass  # closing a link that is already gone
+    def _close_transport(self) -> None:
+        try:
+            self.bus.shutdown()
+        except (self._can.CanError, OSError):
+            pass  # closing a link that is already gone
 
 
 def _one_line(exc: BaseException) -> str:

@@ -93,6 +93,6 @@ class FaultLink(Link):
     def corrupted(self) -> int:
         return self.inner.corrupted
 
-    def close(self) -> None:
+    def _close_transport(self) -> None:
         self.flush()
         self.inner.close()

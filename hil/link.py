@@ -57,6 +57,7 @@ class Link(abc.ABC):
         self.errors: Counter[str] = Counter()
         self.sent = 0
         self.received = 0
+        self._closed = False
 
     @abc.abstractmethod
     def send(self, frame: Frame) -> bool:
@@ -67,9 +68,15 @@ class Link(abc.ABC):
         """The next frame, or None after ``timeout_s``; raises :class:`LinkError` on
         disconnect."""
 
-    @abc.abstractmethod
     def close(self) -> None:
-        """Release the transport (idempotent)."""
+        """Release the transport; idempotent (python-can's ``BusABC.shutdown`` guard)."""
+        if not self._closed:
+            self._closed = True
+            self._close_transport()
+
+    @abc.abstractmethod
+    def _close_transport(self) -> None:
+        """Release the transport once; a transport that is already gone is not an error."""
 
     @property
     def corrupted(self) -> int:

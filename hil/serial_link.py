@@ -37,7 +37,6 @@ class SerialLink(Link):
         self.decoder = framing.Decoder()
         self._queue: deque[Frame] = deque()
         self._guard = SendGuard(self, max_send_errors, self._where)
-        self._closed = False
 
     def send(self, frame: Frame) -> bool:
         try:
@@ -91,10 +90,8 @@ class SerialLink(Link):
     def corrupted(self) -> int:
         return self.decoder.corrupted
 
-    def close(self) -> None:
-        if not self._closed:
-            self._closed = True
-            try:
-                self.port.close()
-            except (self._serial.SerialException, OSError):
-                pass  # the port is already gone
+    def _close_transport(self) -> None:
+        try:
+            self.port.close()
+        except (self._serial.SerialException, OSError):
+            pass  # the port is already gone

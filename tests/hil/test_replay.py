@@ -36,7 +36,7 @@ class ClockedLink(Link):
         time.sleep(min(timeout_s, 0.005))
         return None
 
-    def close(self) -> None:
+    def _close_transport(self) -> None:
         pass
 
 
